@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Everything a fresh Debian machine with python3 and gcc needs: Debian packages (as root, only if
+# missing), a local virtual environment from the pinned requirements, this package, and the FMUs.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+
+need_deb=()
+command -v gcc >/dev/null || need_deb+=(gcc)
+command -v valgrind >/dev/null || need_deb+=(valgrind)
+command -v clang >/dev/null || need_deb+=(clang)
+ldconfig -p 2>/dev/null | grep -q 'libtbb.so.12' || need_deb+=(libtbb12)     # ecospy's runtime
+dpkg -s libclang-rt-14-dev >/dev/null 2>&1 || need_deb+=(libclang-rt-14-dev) # libFuzzer/ASan runtime
+python3 -c 'import ensurepip' 2>/dev/null || need_deb+=(python3-venv)
+if [ ${#need_deb[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "bootstrap: installing Debian packages: ${need_deb[*]}"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_deb[@]}" >/dev/null
+  else
+    echo "bootstrap: missing Debian packages (${need_deb[*]}); install them as root" >&2
+  fi
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+stamp=.venv/.requirements.sha
+want=$(sha256sum requirements.txt pyproject.toml | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+  echo "$want" > "$stamp"
+fi
+
+.venv/bin/python fmus/build.py --out build
