@@ -1,0 +1,346 @@
+/*
+ * ROV plant of Corradini, Monteriu, Orlando, Pettinari: eq. (1) dynamics, eq. (2) thruster map,
+ * faults (11)/(12), command saturation and a fixed-step RK4 integrator.  See rov_plant.h.
+ *
+ * Everything here is reentrant: no globals, no allocation; the only state is the rov_plant struct
+ * the caller owns.  rov_plant_step is in the co-simulation hot path, so the per-step invariants
+ * (|Vc|, phi_c, cos a, sin a) are computed once per step, not once per derivative evaluation.
+ */
+#include "rov_plant.h"
+
+#include <math.h>
+#include <stdio.h>
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+/* a of eq. (2): thrusters mounted at 45 degrees to the body axes. */
+#define ROV_ALPHA (M_PI / 4.0)
+
+/* h/h_max is a quotient of two user doubles: 0.007/0.001 evaluates to 7.000000000000001, and
+ * ceil() would then take 8 sub-steps instead of 7, so the sub-step grid (and the result) would
+ * depend on the communication step.  Anything within this relative slack of an integer counts as
+ * that integer; the sub-step then exceeds h_max by at most this fraction, which is harmless. */
+#define ROV_NSUB_SLACK 1e-9
+
+/* Quantities of eq. (1)-(2) that do not change during a step. */
+typedef struct {
+    double Vc_abs;     /* |Vc| */
+    double phi_c;      /* phi_c = atan2(Vcy, Vcx): direction of the current */
+    double cos_a, sin_a;
+} rov_consts;
+
+static void consts_of(const rov_plant_params *par, rov_consts *c)
+{
+    c->Vc_abs = hypot(par->Vcx, par->Vcy);
+    c->phi_c = atan2(par->Vcy, par->Vcx);
+    c->cos_a = cos(ROV_ALPHA);
+    c->sin_a = sin(ROV_ALPHA);
+}
+
+void rov_plant_default_params(rov_plant_params *par)
+{
+    int i;
+    /* shared/DESIGN.md section 3: derived from the physical formulas of the paper's references
+     * and a work-class ROV (RexROV / SF 30k), not taken from the paper, which gives no numbers. */
+    par->p1 = 3000.0;  /* M + m: mass plus added mass [kg] */
+    par->p2 = 807.0;   /* quadratic drag, side wall 1 [kg/m] */
+    par->p3 = 1345.0;  /* quadratic drag, side wall 2 [kg/m] */
+    par->p4 = 10.8;    /* cable restoring stiffness [N/m] */
+    par->p5 = 923.0;   /* current force coefficient [kg/m] */
+    par->p6 = 1000.0;  /* I_z + i_z: yaw inertia plus added inertia [kg m^2] */
+    par->p7 = 738.0;   /* quadratic yaw drag [kg m^2] */
+    par->p8 = 336.0;   /* current-induced yaw moment coefficient [kg m] */
+    par->p9 = 50.0;    /* cable resistance moment M_c [N m] */
+    par->Vcx = 0.1;
+    par->Vcy = 0.1;
+    /* d_a = dx sin(a) + dy cos(a) of eq. (2); with a = pi/4 both are sin(pi/4): 0.919 m */
+    par->d_a = (0.8 + 0.5) * sin(ROV_ALPHA);
+    par->T_max = 3000.0;
+    for (i = 0; i < ROV_PLANT_NZ; ++i)
+        par->z0[i] = 0.0;
+    par->fault_thruster = 0;
+    par->fault_type = ROV_FAULT_NONE;
+    par->fault_time = 0.0;
+    par->fault_value = 0.0;
+    par->fault_tau = 1.0;
+    par->h_max = 1e-3;
+}
+
+static int fault_configured(const rov_plant_params *par)
+{
+    return par->fault_thruster != 0 && par->fault_type != ROV_FAULT_NONE;
+}
+
+int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_len)
+{
+    struct named {
+        const char *name;
+        double value;
+    };
+    const struct named all[] = {
+        {"p1", par->p1},       {"p2", par->p2},         {"p3", par->p3},
+        {"p4", par->p4},       {"p5", par->p5},         {"p6", par->p6},
+        {"p7", par->p7},       {"p8", par->p8},         {"p9", par->p9},
+        {"Vcx", par->Vcx},     {"Vcy", par->Vcy},       {"d_a", par->d_a},
+        {"T_max", par->T_max}, {"x0", par->z0[0]},      {"y0", par->z0[1]},
+        {"phi0", par->z0[2]},  {"x_dot0", par->z0[3]},  {"y_dot0", par->z0[4]},
+        {"phi_dot0", par->z0[5]}, {"fault_time", par->fault_time},
+        {"fault_value", par->fault_value}, {"fault_tau", par->fault_tau},
+        {"h_max", par->h_max},
+    };
+    /* p1, p6 divide eq. (1); T_max <= 0 would make saturation meaningless; h_max sets n. */
+    const struct named positive[] = {
+        {"p1", par->p1}, {"p6", par->p6}, {"T_max", par->T_max}, {"h_max", par->h_max},
+    };
+    size_t i;
+    char dummy[1];
+
+    if (msg == NULL || msg_len == 0) {
+        msg = dummy;
+        msg_len = sizeof dummy;
+    }
+    msg[0] = '\0';
+    for (i = 0; i < sizeof all / sizeof all[0]; ++i) {
+        if (!isfinite(all[i].value)) {
+            snprintf(msg, msg_len, "%s = %g must be finite", all[i].name, all[i].value);
+            return -1;
+        }
+    }
+    for (i = 0; i < sizeof positive / sizeof positive[0]; ++i) {
+        if (!(positive[i].value > 0.0)) {
+            snprintf(msg, msg_len, "%s = %.17g must be > 0", positive[i].name, positive[i].value);
+            return -1;
+        }
+    }
+    if (par->fault_thruster < 0 || par->fault_thruster > ROV_PLANT_NT) {
+        snprintf(msg, msg_len, "fault_thruster = %d must be in 0..%d (0 = none)",
+                 par->fault_thruster, ROV_PLANT_NT);
+        return -1;
+    }
+    if (par->fault_type < ROV_FAULT_NONE || par->fault_type > ROV_FAULT_INCIPIENT) {
+        snprintf(msg, msg_len,
+                 "fault_type = %d must be in 0..2 (0 none, 1 abrupt (11), 2 incipient (12))",
+                 par->fault_type);
+        return -1;
+    }
+    /* theta_j > 0 is part of eq. (12). */
+    if (par->fault_type == ROV_FAULT_INCIPIENT && !(par->fault_tau > 0.0)) {
+        snprintf(msg, msg_len, "fault_tau = %.17g must be > 0 for fault_type = 2 (eq. 12)",
+                 par->fault_tau);
+        return -1;
+    }
+    /* |T-bar| <= T_max in eq. (11)/(12): a fault cannot exceed what the thruster can deliver. */
+    if (fault_configured(par) && fabs(par->fault_value) > par->T_max) {
+        snprintf(msg, msg_len, "fault_value = %.17g must satisfy |fault_value| <= T_max = %.17g",
+                 par->fault_value, par->T_max);
+        return -1;
+    }
+    return 0;
+}
+
+void rov_plant_init(rov_plant *m, const rov_plant_params *par, double t0)
+{
+    int i;
+    m->par = *par;
+    m->t = t0;
+    for (i = 0; i < ROV_PLANT_NZ; ++i)
+        m->z[i] = par->z0[i];
+    for (i = 0; i < ROV_PLANT_NT; ++i)
+        m->T_cmd[i] = 0.0;
+    m->T_pre = 0.0;
+    m->fault_latched = 0;
+}
+
+static double saturate(double T, double T_max)
+{
+    return T > T_max ? T_max : (T < -T_max ? -T_max : T);
+}
+
+/* Actual thrusts at time t.  `faulted` says which side of the fault time t lies on; it is passed
+ * explicitly because an RK4 segment ending exactly at t_j must see the pre-fault thrust at its
+ * last stage (the left limit), not the fault value.  T_pre is T_j(t_j^-) of eq. (12). */
+static void thrust_at(const rov_plant_params *par, const double T_cmd[ROV_PLANT_NT], int faulted,
+                      double T_pre, double t, double T_act[ROV_PLANT_NT])
+{
+    int i;
+    for (i = 0; i < ROV_PLANT_NT; ++i)
+        T_act[i] = saturate(T_cmd[i], par->T_max);
+    if (!faulted || !fault_configured(par))
+        return;
+    if (par->fault_type == ROV_FAULT_ABRUPT) {
+        /* eq. (11): stuck at T-bar for t >= t_j; T-bar = 0 is a dead thruster */
+        T_act[par->fault_thruster - 1] = par->fault_value;
+    } else {
+        /* eq. (12): first-order drift from T_j(t_j^-) to T-bar with time constant theta_j */
+        const double decay = exp(-(t - par->fault_time) / par->fault_tau);
+        T_act[par->fault_thruster - 1] = T_pre + (par->fault_value - T_pre) * (1.0 - decay);
+    }
+}
+
+void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLANT_NT])
+{
+    const rov_plant_params *par = &m->par;
+    const int faulted = fault_configured(par) && t >= par->fault_time;
+    double T_pre = m->T_pre;
+    /* Not latched yet but at/after t_j (an ME importer asking before its event handling, or the
+     * very first instant): the held saturated command is what would be latched now. */
+    if (faulted && !m->fault_latched)
+        T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
+    thrust_at(par, m->T_cmd, faulted, T_pre, t, T_act);
+}
+
+static void derivatives_c(const rov_plant_params *par, const rov_consts *c,
+                          const double z[ROV_PLANT_NZ], const double T_act[ROV_PLANT_NT],
+                          double dz[ROV_PLANT_NZ])
+{
+    const double phi = z[2];
+    const double cphi = cos(phi), sphi = sin(phi);
+    /* eq. (2): S drives along the body diagonal, B across it, C turns */
+    const double S = T_act[0] + T_act[1] + T_act[2] + T_act[3];
+    const double B = -T_act[0] - T_act[1] + T_act[2] + T_act[3];
+    const double C = -T_act[0] + T_act[1] - T_act[2] + T_act[3];
+    const double Tx = cphi * S * c->cos_a - sphi * B * c->sin_a;
+    const double Ty = sphi * S * c->cos_a + cphi * B * c->sin_a;
+    const double Mz = C * par->d_a;
+    /* eq. (1): V is the velocity relative to the water */
+    const double Vx = z[3] - par->Vcx;
+    const double Vy = z[4] - par->Vcy;
+    const double V_abs = hypot(Vx, Vy);
+    const double ac = fabs(cphi), as = fabs(sphi);
+
+    dz[0] = z[3];
+    dz[1] = z[4];
+    dz[2] = z[5];
+    /* p4 x, p4 y: restoring force of the supporting cable (a cable term of eq. 1);
+     * p5 Vc|Vc|: force of the current on the vehicle at rest */
+    dz[3] = (Tx - (par->p2 * ac + par->p3 * as) * Vx * V_abs - par->p4 * z[0]
+             + par->p5 * par->Vcx * c->Vc_abs) / par->p1;
+    dz[4] = (Ty - (par->p2 * as + par->p3 * ac) * Vy * V_abs - par->p4 * z[1]
+             + par->p5 * par->Vcy * c->Vc_abs) / par->p1;
+    /* p9: constant resistance moment M_c of the cable (the other cable term of eq. 1);
+     * p8 |Vc|^2 sin((phi - phi_c)/2): yaw moment of the current */
+    dz[5] = (Mz - par->p7 * z[5] * fabs(z[5])
+             - par->p8 * c->Vc_abs * c->Vc_abs * sin(0.5 * (phi - c->phi_c)) - par->p9) / par->p6;
+}
+
+void rov_plant_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
+                           const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ])
+{
+    rov_consts c;
+    consts_of(par, &c);
+    derivatives_c(par, &c, z, T_act, dz);
+}
+
+void rov_plant_update_fault(rov_plant *m, double t)
+{
+    const rov_plant_params *par = &m->par;
+    if (fault_configured(par) && !m->fault_latched && t >= par->fault_time) {
+        m->T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
+        m->fault_latched = 1;
+    }
+}
+
+/* Number of equal sub-steps of at most h_max (up to ROV_NSUB_SLACK) covering a segment of length
+ * len > 0. */
+static double n_substeps(double len, double h_max)
+{
+    const double r = len / h_max;
+    const double n = ceil(r * (1.0 - ROV_NSUB_SLACK));
+    return n < 1.0 ? 1.0 : n;
+}
+
+/* Classic RK4 over [t0, t0 + len] in equal sub-steps, thrust on one side of the fault time. */
+static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
+                        const double T_cmd[ROV_PLANT_NT], int faulted, double T_pre, double t0,
+                        double len, double z[ROV_PLANT_NZ])
+{
+    const double n = n_substeps(len, par->h_max);
+    const double dt = len / n;
+    const int time_varying = faulted && fault_configured(par)
+                             && par->fault_type == ROV_FAULT_INCIPIENT;
+    double T[ROV_PLANT_NT];
+    double k1[ROV_PLANT_NZ], k2[ROV_PLANT_NZ], k3[ROV_PLANT_NZ], k4[ROV_PLANT_NZ];
+    double zt[ROV_PLANT_NZ];
+    double k;
+    int i;
+
+    /* Only eq. (12) makes the thrust depend on time within a segment. */
+    thrust_at(par, T_cmd, faulted, T_pre, t0, T);
+    for (k = 0.0; k < n; k += 1.0) {
+        /* time from an integer counter: no drift over long segments */
+        const double ts = t0 + k * dt;
+        if (time_varying)
+            thrust_at(par, T_cmd, faulted, T_pre, ts, T);
+        derivatives_c(par, c, z, T, k1);
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            zt[i] = z[i] + 0.5 * dt * k1[i];
+        if (time_varying)
+            thrust_at(par, T_cmd, faulted, T_pre, ts + 0.5 * dt, T);
+        derivatives_c(par, c, zt, T, k2);
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            zt[i] = z[i] + 0.5 * dt * k2[i];
+        derivatives_c(par, c, zt, T, k3);
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            zt[i] = z[i] + dt * k3[i];
+        if (time_varying)
+            thrust_at(par, T_cmd, faulted, T_pre, ts + dt, T);
+        derivatives_c(par, c, zt, T, k4);
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+int rov_plant_step(rov_plant *m, double h)
+{
+    const rov_plant_params *par = &m->par;
+    const double t = m->t;
+    const double t_end = t + h;
+    const int has_fault = fault_configured(par);
+    double z[ROV_PLANT_NZ];
+    double T_pre = m->T_pre;
+    int latched = m->fault_latched;
+    rov_consts c;
+    int i;
+
+    if (!(h >= 0.0) || !isfinite(h))
+        return -1;
+    if (h == 0.0)
+        return 0;
+    consts_of(par, &c);
+    for (i = 0; i < ROV_PLANT_NZ; ++i)
+        z[i] = m->z[i];
+
+    if (has_fault && t < par->fault_time && par->fault_time < t_end) {
+        /* t_j strictly inside the step: integrate up to it with the healthy thrusters, latch
+         * T_j(t_j^-), continue with the faulty one; the discontinuity lands on a grid point. */
+        rk4_segment(par, &c, m->T_cmd, 0, T_pre, t, par->fault_time - t, z);
+        T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
+        latched = 1;
+        rk4_segment(par, &c, m->T_cmd, 1, T_pre, par->fault_time, t_end - par->fault_time, z);
+    } else {
+        const int faulted = has_fault && t >= par->fault_time;
+        if (faulted && !latched) {
+            T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
+            latched = 1;
+        }
+        rk4_segment(par, &c, m->T_cmd, faulted, T_pre, t, h, z);
+        /* A step ending exactly on t_j: the command held over it is T_j(t_j^-); the next step's
+         * command, set by the master at t_j, is already on the faulty side. */
+        if (has_fault && !latched && t_end >= par->fault_time) {
+            T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
+            latched = 1;
+        }
+    }
+
+    for (i = 0; i < ROV_PLANT_NZ; ++i)
+        if (!isfinite(z[i]))
+            return -1;
+    for (i = 0; i < ROV_PLANT_NZ; ++i)
+        m->z[i] = z[i];
+    m->T_pre = T_pre;
+    m->fault_latched = latched;
+    m->t = t_end;
+    return 0;
+}
