@@ -1,0 +1,487 @@
+"""Fixed-step co-simulation master: Gauss-Seidel (default) or Jacobi exchange.
+
+Time is ``t0 + n*h`` from an integer step counter. Row ``n`` of the record buffer holds every
+recorded output at ``t_n`` in the FMI sense: row 0 the values after initialization, row ``n+1``
+what each component reports after its step from ``t_n`` to ``t_{n+1}``.
+
+Exchange schemes, for components stepped in ``order`` (default: the order given; for the ROV
+system ``controller, plant``):
+
+* ``gauss-seidel``: components step one after the other; a component's inputs come from a source
+  that already stepped in this macro step (row ``n+1``) or, if the source steps later, from row
+  ``n``. With the controller first: controller gets ``z_p(t_n)``, computes the thrust it holds over
+  ``[t_n, t_{n+1}]``, the plant integrates with that thrust: no delay.
+* ``jacobi``: every input comes from row ``n``; all components step on values of ``t_n``: the
+  plant uses the command computed from ``z_p(t_{n-1})``: one step of delay, as in libcosim, ecos and
+  fmpy's ``simulate_ssp``.
+
+Before the first step the initial outputs are propagated to the inputs (in initialization mode,
+one pass per component, then again after ``fmi2ExitInitializationMode``).
+
+Per-step work is a flat list of operations (write inputs from the buffer, step, read outputs into
+the buffer) executed by a :class:`SteppingBackend`. :class:`PythonBackend` compiles the list into
+one generated Python function calling the ctypes function pointers directly; a compiled backend
+can take the same :class:`StepPlan` (its ops carry the raw function pointers, instance handles,
+value-reference arrays and buffer offsets).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import time as _time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+
+from .component import Component
+from .errors import CosimError, FMUError, SystemDescriptionError
+from .system import Connection
+
+__all__ = ["Master", "RunResult", "StepPlan", "Op", "SteppingBackend", "PythonBackend", "Exchange",
+           "EXCHANGES", "register_backend", "BACKENDS"]
+
+log = logging.getLogger(__name__)
+
+Exchange = Literal["gauss-seidel", "jacobi"]
+EXCHANGES: tuple[str, ...] = ("gauss-seidel", "jacobi")
+
+
+@dataclass
+class Op:
+    """One per-step operation.
+
+    ``action``: ``write`` (set the component's inputs from ``count`` float64 at the buffer address),
+    ``read`` (get ``count`` values into the buffer: float64 in ``R`` or int32 in ``I``), ``step``.
+    ``row`` is 0 for row ``n`` and 1 for row ``n+1``; ``offset`` is the column of the first value.
+    ``fn`` is always a Python callable doing it (``fn(address)`` or ``fn(t, h)``, raising on failure);
+    for FMU components ``function`` is also the exported symbol, ``component.handle`` the
+    fmi2Component and ``vrs`` the value references, so a backend may call the FMU directly.
+    """
+
+    component: Component
+    action: Literal["write", "read", "step"]
+    function: str                     # FMI function name, for messages
+    buffer: Literal["R", "I"] = "R"
+    row: int = 0
+    offset: int = 0
+    count: int = 0
+    fn: Callable | None = None
+    vrs: ctypes.Array | None = None
+
+    def native_function(self) -> Callable | None:
+        """A fresh ctypes function object (restype int, no argtypes) for ``self.function`` if the
+        component is a loaded FMU, else None. ``ctypes.cast(f, c_void_p).value`` is its address."""
+        if self.fn is None or getattr(self.component, "handle", None) is None or self.function == "gather":
+            return None
+        dll = getattr(self.component, "dll", None)
+        if dll is None:
+            return None
+        f = dll[self.function]
+        f.restype = ctypes.c_int
+        return f
+
+
+@dataclass
+class StepPlan:
+    t0: float
+    h: float
+    R: np.ndarray                     # (rows, nR) float64, C-contiguous
+    I: np.ndarray                     # (rows, nI) int32, C-contiguous (at least 1 column)
+    ops: list[Op]
+
+
+@dataclass
+class StepOutcome:
+    steps_done: int                   # rows 0..steps_done are complete
+    failed_op: int | None = None      # index into plan.ops
+    status: int = 0                   # fmi2 status of the failed raw call
+    error: BaseException | None = None
+    interrupted: bool = False
+
+
+class SteppingBackend(ABC):
+    """Advances a :class:`StepPlan` from step ``n0`` to ``n1`` and records into its buffers."""
+
+    name = "abstract"
+
+    @abstractmethod
+    def prepare(self, plan: StepPlan) -> None: ...
+
+    @abstractmethod
+    def advance(self, n0: int, n1: int) -> StepOutcome:
+        """Run steps ``n0 .. n1-1``. Must not raise for FMU errors or Ctrl-C: report them."""
+
+
+class PythonBackend(SteppingBackend):
+    """Generates one Python function with all operations unrolled.
+
+    FMU operations call the shared library's symbols through ctypes function objects *without*
+    ``argtypes`` (argument conversion costs about 0.4 us per call here) with preallocated argument
+    objects: the instance handle as ``c_void_p``, counts as ``c_size_t``, one mutable ``c_void_p``
+    re-aimed at the buffer row and one mutable ``c_double`` for the communication point.
+    """
+
+    name = "python"
+
+    def prepare(self, plan: StepPlan) -> None:
+        self.plan = plan
+        P = ctypes.c_void_p(0)
+        T = ctypes.c_double(0.0)
+        H = ctypes.c_double(plan.h)
+        env: dict[str, object] = {"P": P, "T": T, "H": H}
+        lines = ["def _advance(n0, n1, t0, h, bR, sR, bI, sI):",
+                 "    n = n0",
+                 "    try:",
+                 "        for n in range(n0, n1):",
+                 "            t = t0 + n * h",
+                 "            T.value = t",
+                 "            r = bR + n * sR",
+                 "            i = bI + n * sI"]
+        for k, op in enumerate(plan.ops):
+            esz = 8 if op.buffer == "R" else 4
+            stride = plan.R.strides[0] if op.buffer == "R" else plan.I.strides[0]
+            base = "r" if op.buffer == "R" else "i"
+            addr = f"{base} + {op.row * stride + op.offset * esz}"
+            native = op.native_function()
+            if native is not None:
+                env[f"h{k}"] = ctypes.c_void_p(op.component.handle)  # type: ignore[attr-defined]
+                env[f"f{k}"] = native
+                if op.action == "step":
+                    lines.append(f"            s = f{k}(h{k}, T, H, 1)")
+                else:
+                    env[f"v{k}"] = op.vrs
+                    env[f"c{k}"] = ctypes.c_size_t(op.count)
+                    lines.append(f"            P.value = {addr}")
+                    lines.append(f"            s = f{k}(h{k}, v{k}, c{k}, P)")
+                lines.append(f"            if s > 1: return n, {k}, s, None")
+            else:
+                env[f"p{k}"] = op.fn
+                lines.append(f"            p{k}(t, h)" if op.action == "step" else f"            p{k}({addr})")
+        lines += ["        return n1, -1, 0, None",
+                  "    except KeyboardInterrupt as e:",
+                  "        return n, -2, 0, e",
+                  "    except Exception as e:",
+                  "        return n, -3, 0, e"]
+        self.source = "\n".join(lines)
+        self._env = env  # keeps the ctypes argument objects alive
+        exec(compile(self.source, "<cosim step loop>", "exec"), env)
+        self._fn = env["_advance"]
+        R, I = plan.R, plan.I
+        self._args = (plan.t0, plan.h, R.ctypes.data, R.strides[0], I.ctypes.data, I.strides[0])
+
+    def advance(self, n0: int, n1: int) -> StepOutcome:
+        n, k, status, exc = self._fn(n0, n1, *self._args)
+        if k == -1:
+            return StepOutcome(n1)
+        if k == -2:
+            return StepOutcome(n, interrupted=True, error=exc)
+        if k == -3:
+            return StepOutcome(n, error=exc)
+        return StepOutcome(n, failed_op=k, status=status)
+
+
+BACKENDS: dict[str, Callable[[], SteppingBackend]] = {"python": PythonBackend}
+
+
+def register_backend(name: str, factory: Callable[[], SteppingBackend]) -> None:
+    """Make a stepping backend selectable by name (e.g. a compiled C loop)."""
+    BACKENDS[name] = factory
+
+
+@dataclass
+class RunResult:
+    """What a run produced, also when it stopped early."""
+
+    time: np.ndarray                  # (steps_done+1,)
+    columns: dict[str, np.ndarray]    # "<instance>.<variable>" -> values, same length as time
+    steps_done: int
+    steps_planned: int
+    exchange: str
+    order: list[str]
+    step_size: float
+    wall_time: float
+    error: BaseException | None = None
+    stopped_in: str | None = None     # instance that failed
+    interrupted: bool = False
+
+    @property
+    def completed(self) -> bool:
+        return self.error is None and not self.interrupted and self.steps_done == self.steps_planned
+
+    @property
+    def stop_time(self) -> float:
+        return float(self.time[-1]) if len(self.time) else float("nan")
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.columns[key]
+
+    def stop_message(self) -> str:
+        if self.completed:
+            return f"completed {self.steps_done} steps to t={self.stop_time:g} s"
+        where = f" in {self.stopped_in}" if self.stopped_in else ""
+        if self.interrupted:
+            return f"interrupted{where} at t={self.stop_time:g} s after {self.steps_done} of {self.steps_planned} steps"
+        return f"stopped{where} at t={self.stop_time:g} s after {self.steps_done} of {self.steps_planned} steps: {self.error}"
+
+
+@dataclass
+class _Block:
+    """Columns of one component in the record buffers."""
+    reals: list[str] = field(default_factory=list)
+    ints: list[str] = field(default_factory=list)   # Integer outputs
+    bools: list[str] = field(default_factory=list)  # Boolean outputs
+    r0: int = 0
+    i0: int = 0
+
+
+class Master:
+    """Fixed-step master over named components and connections.
+
+    ``order`` is the Gauss-Seidel stepping order (default: the order of ``components``).
+    """
+
+    def __init__(self, components: Sequence[Component], connections: Sequence[Connection],
+                 exchange: Exchange = "gauss-seidel", order: Sequence[str] | None = None,
+                 record: dict[str, list[str]] | None = None, backend: str | SteppingBackend = "python") -> None:
+        if exchange not in EXCHANGES:
+            raise CosimError(f"exchange must be one of {', '.join(EXCHANGES)}, not {exchange!r}")
+        self.components = {c.name: c for c in components}
+        if len(self.components) != len(components):
+            raise SystemDescriptionError("component instance names must be unique")
+        self.order = list(order) if order is not None else [c.name for c in components]
+        if sorted(self.order) != sorted(self.components):
+            raise SystemDescriptionError(f"order {self.order} must name each component once: {list(self.components)}")
+        self.connections = list(connections)
+        self.exchange = exchange
+        self._check_connections()
+        self.record = self._default_record(record)
+        self.backend = BACKENDS[backend]() if isinstance(backend, str) else backend
+
+    # ------------------------------------------------------------------ checks and layout
+    def _check_connections(self) -> None:
+        seen: dict[tuple[str, str], Connection] = {}
+        for c in self.connections:
+            for inst, var, role in ((c.src, c.src_var, "source"), (c.dst, c.dst_var, "destination")):
+                if inst not in self.components:
+                    raise SystemDescriptionError(f"connection {c}: no component {inst!r}")
+                comp = self.components[inst]
+                if not comp.has_variable(var):
+                    raise SystemDescriptionError(f"connection {c}: {inst} has no variable {var!r}")
+                if comp.kind(var) != "Real":
+                    raise SystemDescriptionError(f"connection {c}: only Real connections are supported ({var} is {comp.kind(var)})")
+            if self.components[c.src].causality(c.src_var) != "output":
+                raise SystemDescriptionError(f"connection {c}: {c.src}.{c.src_var} is not an output")
+            if self.components[c.dst].causality(c.dst_var) != "input":
+                raise SystemDescriptionError(f"connection {c}: {c.dst}.{c.dst_var} is not an input")
+            key = (c.dst, c.dst_var)
+            if key in seen:
+                raise SystemDescriptionError(f"{c.dst}.{c.dst_var} is driven twice: {seen[key]} and {c}")
+            seen[key] = c
+
+    def _default_record(self, record: dict[str, list[str]] | None) -> dict[str, list[str]]:
+        out: dict[str, list[str]] = {}
+        for name, comp in self.components.items():
+            if record is not None and name in record:
+                names = list(record[name])
+                for n in names:
+                    if not comp.has_variable(n):
+                        raise SystemDescriptionError(f"cannot record {name}.{n}: no such variable")
+            else:
+                names = [n for n in comp.variable_names if comp.causality(n) == "output"]
+            out[name] = names
+        return out
+
+    def _layout(self) -> tuple[dict[str, _Block], list[str], list[str]]:
+        """Column plan: per source, connected outputs grouped by destination in the destination's
+        order, so that each destination's inputs are one contiguous slice (one fmi2SetReal)."""
+        blocks: dict[str, _Block] = {}
+        rcols: list[str] = []
+        icols: list[str] = []
+        for name in self.order:
+            comp = self.components[name]
+            b = _Block(r0=len(rcols), i0=len(icols))
+            for c in self.connections:
+                if c.src == name and c.src_var not in b.reals:
+                    b.reals.append(c.src_var)
+            for v in self.record[name]:
+                k = comp.kind(v)
+                if k == "Real" and v not in b.reals:
+                    b.reals.append(v)
+                elif k == "Integer":
+                    b.ints.append(v)
+                elif k == "Boolean":
+                    b.bools.append(v)
+            rcols += [f"{name}.{v}" for v in b.reals]
+            icols += [f"{name}.{v}" for v in b.ints + b.bools]
+            blocks[name] = b
+        return blocks, rcols, icols
+
+    # ------------------------------------------------------------------ plan
+    def _ops(self, blocks: dict[str, _Block], R: np.ndarray, source_row: Callable[[str, str], int]) -> list[Op]:
+        ops: list[Op] = []
+        col = {f"{n}.{v}": blocks[n].r0 + i for n in blocks for i, v in enumerate(blocks[n].reals)}
+        for name in self.order:
+            comp = self.components[name]
+            ins = [c for c in self.connections if c.dst == name]
+            by_src: dict[str, list[Connection]] = {}
+            for c in ins:
+                by_src.setdefault(c.src, []).append(c)
+            for src, cs in by_src.items():
+                cols = [col[f"{src}.{c.src_var}"] for c in cs]
+                row = source_row(src, name)
+                dst_vars = [c.dst_var for c in cs]
+                if cols == list(range(cols[0], cols[0] + len(cols))):
+                    ops.append(self._write_op(comp, dst_vars, row, cols[0]))
+                else:
+                    ops.append(self._gather_op(comp, dst_vars, row, cols, R))
+            ops.append(self._step_op(comp))
+            b = blocks[name]
+            if b.reals:
+                ops.append(self._read_op(comp, b.reals, "Real", "R", b.r0))
+            if b.ints:
+                ops.append(self._read_op(comp, b.ints, "Integer", "I", b.i0))
+            if b.bools:
+                ops.append(self._read_op(comp, b.bools, "Boolean", "I", b.i0 + len(b.ints)))
+        return ops
+
+    def _write_op(self, comp: Component, names: list[str], row: int, offset: int) -> Op:
+        fn = comp.writer(names)
+        return Op(comp, "write", "fmi2SetReal", "R", row, offset, len(names), fn, getattr(fn, "vrs", None))
+
+    def _gather_op(self, comp: Component, names: list[str], row: int, cols: list[int], R: np.ndarray) -> Op:
+        staging = np.zeros(len(names))
+        idx = np.asarray(cols)
+        write = comp.writer(names)
+        base, stride = R.ctypes.data, R.strides[0]
+        sp = staging.ctypes.data
+
+        def gather(address: int) -> None:
+            n = (address - base - row * stride) // stride + row
+            staging[:] = R[n, idx]
+            write(sp)
+        # offset 0: gather() receives the row address and picks its columns itself
+        return Op(comp, "write", "gather", "R", row, 0, len(names), gather)
+
+    def _step_op(self, comp: Component) -> Op:
+        return Op(comp, "step", "fmi2DoStep", fn=comp.stepper())
+
+    def _read_op(self, comp: Component, names: list[str], kind: str, buf: str, offset: int) -> Op:
+        fn = comp.reader(names, kind)  # type: ignore[arg-type]
+        return Op(comp, "read", f"fmi2Get{kind}", buf, 1, offset, len(names), fn, getattr(fn, "vrs", None))
+
+    # ------------------------------------------------------------------ run
+    def run(self, stop_time: float, step_size: float, start_time: float = 0.0,
+            parameters: dict[str, dict[str, float | int | bool]] | None = None,
+            progress: Callable[[int, int], None] | None = None, chunk: int = 2000) -> RunResult:
+        """Initialize, step to ``stop_time`` and return what was recorded (also on failure).
+
+        The components are not closed here: the caller owns them (use them as context managers).
+        """
+        if not step_size > 0:
+            raise CosimError(f"step size must be > 0, not {step_size}")
+        steps = (stop_time - start_time) / step_size
+        n_steps = int(round(steps))
+        if n_steps < 1 or abs(steps - n_steps) > 1e-9 * max(1.0, steps):
+            raise CosimError(f"(stop - start) = {stop_time - start_time:g} s is not a positive whole number "
+                             f"of steps of {step_size:g} s")
+        parameters = parameters or {}
+        blocks, rcols, icols = self._layout()
+        R = np.full((n_steps + 1, max(len(rcols), 1)), np.nan)
+        I = np.zeros((n_steps + 1, max(len(icols), 1)), dtype=np.int32)
+        rank = {n: k for k, n in enumerate(self.order)}
+        if self.exchange == "jacobi":
+            source_row = lambda src, dst: 0  # noqa: E731
+        else:
+            source_row = lambda src, dst: 1 if rank[src] < rank[dst] else 0  # noqa: E731
+        wall0 = _time.perf_counter()
+        error: BaseException | None = None
+        stopped_in: str | None = None
+        interrupted = False
+        done = 0
+        try:
+            self._initialize(blocks, R, I, start_time, stop_time, parameters)
+        except KeyboardInterrupt as exc:
+            error, interrupted, stopped_in = exc, True, None
+            n_done = -1
+        except FMUError as exc:
+            error, stopped_in, n_done = exc, exc.instance, -1
+        else:
+            ops = self._ops(blocks, R, source_row)
+            plan = StepPlan(start_time, step_size, R, I, ops)
+            self.backend.prepare(plan)
+            n_done = 0
+            while n_done < n_steps:
+                n1 = min(n_steps, n_done + chunk)
+                out = self.backend.advance(n_done, n1)
+                if progress is not None:
+                    progress(out.steps_done, n_steps)
+                n_done = out.steps_done
+                if out.failed_op is not None:
+                    op = ops[out.failed_op]
+                    t = start_time + n_done * step_size
+                    fail = getattr(op.component, "fail", None)
+                    error = (fail(op.function, out.status, t) if fail
+                             else FMUError(op.component.name, op.function, out.status, t))
+                    stopped_in = op.component.name
+                    break
+                if out.interrupted:
+                    error, interrupted = out.error, True
+                    break
+                if out.error is not None:
+                    error = out.error
+                    stopped_in = getattr(out.error, "instance", None)
+                    if isinstance(out.error, FMUError) and out.error.time is None:
+                        out.error.time = start_time + n_done * step_size
+                    break
+            done = n_done
+        wall = _time.perf_counter() - wall0
+        rows = max(done, 0) + 1 if n_done >= 0 else 1
+        time = start_time + np.arange(rows) * step_size
+        columns: dict[str, np.ndarray] = {c: R[:rows, k].copy() for k, c in enumerate(rcols)}
+        for k, c in enumerate(icols):
+            columns[c] = I[:rows, k].copy()
+        if error is not None and not interrupted:
+            log.error("%s", error)
+        return RunResult(time, columns, max(done, 0), n_steps, self.exchange, list(self.order), step_size,
+                         wall, error, stopped_in, interrupted)
+
+    def _initialize(self, blocks: dict[str, _Block], R: np.ndarray, I: np.ndarray, start: float, stop: float,
+                    parameters: dict[str, dict[str, float | int | bool]]) -> None:
+        for name in parameters:
+            if name not in self.components:
+                raise SystemDescriptionError(f"parameters given for unknown component {name!r}")
+        for name in self.order:
+            self.components[name].setup(start, stop, parameters.get(name, {}))
+        readers = []
+        writers = []
+        for name in self.order:
+            comp = self.components[name]
+            b = blocks[name]
+            if b.reals:
+                readers.append((comp.reader(b.reals, "Real"), R, b.r0))
+            if b.ints:
+                readers.append((comp.reader(b.ints, "Integer"), I, b.i0))
+            if b.bools:
+                readers.append((comp.reader(b.bools, "Boolean"), I, b.i0 + len(b.ints)))
+        col = {f"{n}.{v}": blocks[n].r0 + i for n in blocks for i, v in enumerate(blocks[n].reals)}
+        for c in self.connections:
+            writers.append((self.components[c.dst].writer([c.dst_var]), col[f"{c.src}.{c.src_var}"]))
+
+        def propagate() -> None:
+            for read, buf, off in readers:
+                read(buf.ctypes.data + off * buf.itemsize)
+            for write, off in writers:
+                write(R.ctypes.data + off * 8)
+
+        # In initialization mode: one pass per component settles any chain of feedthrough.
+        for _ in range(len(self.order)):
+            propagate()
+        for name in self.order:
+            self.components[name].exit_initialization()
+        propagate()
+        # Re-read after the last writes so row 0 shows the outputs the first step starts from.
+        for read, buf, off in readers:
+            read(buf.ctypes.data + off * buf.itemsize)

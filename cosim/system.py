@@ -1,0 +1,72 @@
+"""The co-simulated system: components, connections, parameter values, step size.
+
+Both the SSP reader and the built-in ROV system produce a :class:`SystemSpec`; the master runs one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SystemDescriptionError
+
+__all__ = ["ComponentSpec", "Connection", "SystemSpec", "rov_system", "PLANT", "CONTROLLER", "ROV_CONNECTIONS"]
+
+PLANT = "plant"
+CONTROLLER = "controller"
+
+Value = float | int | bool
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``src.src_var`` (an output) drives ``dst.dst_var`` (an input)."""
+
+    src: str
+    src_var: str
+    dst: str
+    dst_var: str
+
+    def __str__(self) -> str:
+        return f"{self.src}.{self.src_var} -> {self.dst}.{self.dst_var}"
+
+
+@dataclass
+class ComponentSpec:
+    name: str
+    source: Path                    # the FMU file
+    parameters: dict[str, Value] = field(default_factory=dict)
+
+
+@dataclass
+class SystemSpec:
+    components: list[ComponentSpec]
+    connections: list[Connection]
+    step_size: float | None = None
+    start_time: float = 0.0
+    stop_time: float | None = None
+
+    def component(self, name: str) -> ComponentSpec:
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise SystemDescriptionError(f"no component named {name!r} (have {[c.name for c in self.components]})")
+
+
+# DESIGN §4: measured positions to the controller, commanded thrusts to the plant.
+ROV_CONNECTIONS: list[Connection] = (
+    [Connection(PLANT, v, CONTROLLER, v) for v in ("x", "y", "phi")]
+    + [Connection(CONTROLLER, f"T{j}", PLANT, f"T{j}") for j in range(1, 5)]
+)
+
+PAPER_SET_POINT = (1.0, 1.0, math.radians(30.0))
+
+
+def rov_system(plant: str | Path, controller: str | Path, step_size: float | None = None) -> SystemSpec:
+    """The two-FMU ROV loop of DESIGN §1 with its fixed connection list."""
+    return SystemSpec(
+        components=[ComponentSpec(PLANT, Path(plant)), ComponentSpec(CONTROLLER, Path(controller))],
+        connections=list(ROV_CONNECTIONS),
+        step_size=step_size,
+    )
