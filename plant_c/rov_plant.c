@@ -207,7 +207,8 @@ static void derivatives_c(const rov_plant_params *par, const rov_consts *c,
     /* eq. (1): V is the velocity relative to the water */
     const double Vx = z[3] - par->Vcx;
     const double Vy = z[4] - par->Vcy;
-    const double V_abs = hypot(Vx, Vy);
+    /* sqrt, not hypot: several times faster, and an overflow here is caught as non-finite */
+    const double V_abs = sqrt(Vx * Vx + Vy * Vy);
     const double ac = fabs(cphi), as = fabs(sphi);
 
     dz[0] = z[3];
