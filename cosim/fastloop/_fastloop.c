@@ -1,204 +1,93 @@
 /*
- * Compiled stepping loop for the co-simulation master.
+ * Compiled stepping backend of the co-simulation master (cosim/master.py, StepPlan).
  *
- * The FMUs stay loaded and instantiated by fmpy; Python hands over their fmi2 function pointers
- * and fmi2Component handles and this loop makes exactly the calls the Python master loop makes, in
- * the same order and with the same values, so the two give bit-identical trajectories.  It exists
- * because the Python loop's cost is the interpreter and ctypes marshalling, not the FMUs (see
- * benchmarks/bench.py).
+ * The master plans a macro step as a flat list of operations: write a component's inputs from the
+ * record buffer, step it, read its outputs into the record buffer.  The Python backend executes the
+ * list through ctypes; this file executes the same list in C.  The FMUs stay loaded and
+ * instantiated by fmpy: each operation carries the FMU's own fmi2 function pointer, its
+ * fmi2Component and value references, and the buffer position, so the calls, their order and the
+ * values passed are the Python backend's - the trajectories are bit-identical, only the
+ * interpreter and the ctypes marshalling (the cost of a Python loop) are gone.
  *
- * Data flow: every output the master reads lands in one value vector `val` (Reals as they are,
- * Integers and Booleans converted to double, which is exact).  Inputs are gathered from `val`,
- * recorded columns are gathered from `val`.  Time is t0 + n*h from the integer counter n.
+ * Buffers (numpy, C-contiguous): R rows of float64, I rows of int32 (fmi2Integer/fmi2Boolean).
+ * Step n writes inputs from row n (op.row 0) or n+1 (op.row 1, a Gauss-Seidel source that already
+ * stepped) and reads outputs into row n+1.  Time is t0 + n*h from the integer counter.
  *
- * Built with -ffp-contract=off: the only arithmetic here is t0 + n*h and it must round exactly as
- * Python's float arithmetic does.
+ * Compiled with -ffp-contract=off: t0 + n*h must round exactly as Python's float arithmetic does.
  */
 #include <stddef.h>
 #include <stdint.h>
-#include <stdlib.h>
 
-/* The fmi2 signatures (fmi2FunctionTypes.h), spelled with plain C types so that this file needs no
- * FMI header: fmi2Component = void*, fmi2ValueReference = unsigned int, fmi2Real = double,
- * fmi2Integer = fmi2Boolean = int, fmi2Status = int (an enum in the header). */
+/* The fmi2 signatures of fmi2FunctionTypes.h with plain C types (fmi2Component = void *,
+ * fmi2ValueReference = unsigned int, fmi2Real = double, fmi2Integer = fmi2Boolean = int,
+ * fmi2Status = int), so that this file needs no FMI header. */
 typedef int (*fl_do_step_fn)(void *c, double t, double h, int no_set_prior);
-typedef int (*fl_get_real_fn)(void *c, const unsigned int vr[], size_t nvr, double value[]);
 typedef int (*fl_set_real_fn)(void *c, const unsigned int vr[], size_t nvr, const double value[]);
+typedef int (*fl_get_real_fn)(void *c, const unsigned int vr[], size_t nvr, double value[]);
 typedef int (*fl_get_int_fn)(void *c, const unsigned int vr[], size_t nvr, int value[]);
 
-enum { FL_OK = 0, FL_WARNING = 1 };
-
-/* Where a failure happened: which FMU, which call, at which step. */
-enum fl_call { FL_CALL_NONE = 0, FL_CALL_SET_REAL = 1, FL_CALL_DO_STEP = 2, FL_CALL_GET_REAL = 3,
-               FL_CALL_GET_INTEGER = 4, FL_CALL_GET_BOOLEAN = 5, FL_CALL_NO_MEMORY = 6 };
+enum fl_action { FL_WRITE_REAL = 0, FL_READ_REAL = 1, FL_READ_INT = 2, FL_STEP = 3 };
 
 typedef struct {
-    void *component;
-    void *do_step, *get_real, *set_real, *get_integer, *get_boolean;
-    /* outputs read after this FMU's step, stored at val[*_off + k] */
-    size_t n_out_real;
-    const unsigned int *out_real_vr;
-    size_t out_real_off;
-    size_t n_out_int;
-    const unsigned int *out_int_vr;
-    size_t out_int_off;
-    size_t n_out_bool;
-    const unsigned int *out_bool_vr;
-    size_t out_bool_off;
-    /* Real inputs set before this FMU's step: input k := val[in_src[k]] */
-    size_t n_in;
-    const unsigned int *in_vr;
-    const size_t *in_src;
-} fl_fmu;
+    int64_t action;   /* enum fl_action; FL_READ_INT serves fmi2GetInteger and fmi2GetBoolean */
+    int64_t row;      /* 0: row n, 1: row n+1 */
+    int64_t offset;   /* first column */
+    int64_t count;    /* number of values */
+    void *fn;         /* the FMU's fmi2 function */
+    void *component;  /* fmi2Component */
+    const unsigned int *vrs;
+} fl_op;
 
-typedef struct {
-    size_t n_fmu;
-    const fl_fmu *fmus;
-    const size_t *order; /* stepping order (indices into fmus); Gauss-Seidel follows it */
-    int jacobi;          /* 1: set all inputs, step all, then read all outputs */
-    double *val;         /* value vector, holds the latest outputs between calls */
-    size_t n_rec;
-    const size_t *rec_src; /* recorded column j := val[rec_src[j]] */
-    size_t rec_every;      /* record after step n+1 when (n+1) % rec_every == 0 */
-    double t0, h;
-    int no_set_prior; /* noSetFMUStatePriorToCurrentPoint passed to fmi2DoStep */
-} fl_system;
-
-typedef struct {
-    int64_t steps_done; /* completed co-simulation steps in this call */
-    int64_t rows;       /* recorded rows written to buf */
-    int64_t fmu;        /* failing FMU index, -1 if none */
-    int64_t call;       /* enum fl_call */
-    int64_t status;     /* fmi2Status of the failing call */
-} fl_result;
-
-static int fl_failed(int status) { return status != FL_OK && status != FL_WARNING; }
-
-static void fl_fail(fl_result *r, size_t fmu, int call, int status)
-{
-    r->fmu = (int64_t)fmu;
-    r->call = call;
-    r->status = status;
-}
-
-static int fl_set_inputs(const fl_system *s, size_t k, double *scratch, fl_result *r)
-{
-    const fl_fmu *f = &s->fmus[k];
-    if (f->n_in == 0) return 0;
-    for (size_t i = 0; i < f->n_in; i++) scratch[i] = s->val[f->in_src[i]];
-    int st = ((fl_set_real_fn)f->set_real)(f->component, f->in_vr, f->n_in, scratch);
-    if (fl_failed(st)) { fl_fail(r, k, FL_CALL_SET_REAL, st); return -1; }
-    return 0;
-}
-
-static int fl_get_outputs(const fl_system *s, size_t k, int *iscratch, fl_result *r)
-{
-    const fl_fmu *f = &s->fmus[k];
-    int st;
-    if (f->n_out_real) {
-        st = ((fl_get_real_fn)f->get_real)(f->component, f->out_real_vr, f->n_out_real,
-                                           s->val + f->out_real_off);
-        if (fl_failed(st)) { fl_fail(r, k, FL_CALL_GET_REAL, st); return -1; }
-    }
-    if (f->n_out_int) {
-        st = ((fl_get_int_fn)f->get_integer)(f->component, f->out_int_vr, f->n_out_int, iscratch);
-        if (fl_failed(st)) { fl_fail(r, k, FL_CALL_GET_INTEGER, st); return -1; }
-        for (size_t i = 0; i < f->n_out_int; i++) s->val[f->out_int_off + i] = (double)iscratch[i];
-    }
-    if (f->n_out_bool) {
-        st = ((fl_get_int_fn)f->get_boolean)(f->component, f->out_bool_vr, f->n_out_bool, iscratch);
-        if (fl_failed(st)) { fl_fail(r, k, FL_CALL_GET_BOOLEAN, st); return -1; }
-        for (size_t i = 0; i < f->n_out_bool; i++)
-            s->val[f->out_bool_off + i] = iscratch[i] ? 1.0 : 0.0;
-    }
-    return 0;
-}
-
-static int fl_do_step(const fl_system *s, size_t k, double t, fl_result *r)
-{
-    const fl_fmu *f = &s->fmus[k];
-    int st = ((fl_do_step_fn)f->do_step)(f->component, t, s->h, s->no_set_prior);
-    if (fl_failed(st)) { fl_fail(r, k, FL_CALL_DO_STEP, st); return -1; }
-    return 0;
-}
-
-/* Reads every FMU's outputs into val (after initialisation, before the first fl_run). */
-int fl_read_outputs(const fl_system *s, fl_result *r)
-{
-    size_t n_scratch = 1;
-    for (size_t k = 0; k < s->n_fmu; k++) {
-        const fl_fmu *f = &s->fmus[k];
-        if (f->n_out_int > n_scratch) n_scratch = f->n_out_int;
-        if (f->n_out_bool > n_scratch) n_scratch = f->n_out_bool;
-    }
-    int *iscratch = malloc(n_scratch * sizeof *iscratch);
-    r->steps_done = r->rows = 0;
-    r->fmu = -1;
-    r->call = FL_CALL_NONE;
-    r->status = 0;
-    if (!iscratch) { r->call = FL_CALL_NO_MEMORY; return -1; }
-    int rc = 0;
-    for (size_t k = 0; k < s->n_fmu && rc == 0; k++) rc = fl_get_outputs(s, k, iscratch, r);
-    free(iscratch);
-    return rc;
-}
+/* Status above fmi2Warning (Discard, Error, Fatal, Pending) stops the loop. */
+#define FL_FAILED(st) ((st) > 1)
 
 /*
- * Steps n0 .. n0+n_steps-1: step n advances every FMU from t0 + n*h to t0 + (n+1)*h.  Recorded rows
- * go to buf (row-major, n_rec columns) for every step n+1 that is a multiple of rec_every.
- * buf must hold at least n_steps / rec_every + 1 rows.  Returns 0, or -1 with r saying where it
- * stopped; what was recorded up to then is in buf (r->rows rows).
+ * Runs steps n0 .. n1-1.  Returns the number of the first step not completed (n1 on success);
+ * on a failed call *failed_op is its index in ops and *status its fmi2Status, else -1 and 0.
  */
-int fl_run(const fl_system *s, int64_t n0, int64_t n_steps, double *buf, fl_result *r)
+int64_t fl_advance(const fl_op *ops, int64_t n_ops, double t0, double h, char *bR, int64_t sR,
+                   char *bI, int64_t sI, int64_t n0, int64_t n1, int64_t *failed_op, int64_t *status)
 {
-    size_t n_scratch = 1, n_iscratch = 1;
-    for (size_t k = 0; k < s->n_fmu; k++) {
-        const fl_fmu *f = &s->fmus[k];
-        if (f->n_in > n_scratch) n_scratch = f->n_in;
-        if (f->n_out_int > n_iscratch) n_iscratch = f->n_out_int;
-        if (f->n_out_bool > n_iscratch) n_iscratch = f->n_out_bool;
+    *failed_op = -1;
+    *status = 0;
+    if (!ops || n_ops < 0 || !bR || !bI || sR <= 0 || sI <= 0 || !(h > 0)) {
+        *status = -1; /* bad arguments: reported as a failure of op -1 */
+        return n0;
     }
-    double *scratch = malloc(n_scratch * sizeof *scratch);
-    int *iscratch = malloc(n_iscratch * sizeof *iscratch);
-    r->steps_done = r->rows = 0;
-    r->fmu = -1;
-    r->call = FL_CALL_NONE;
-    r->status = 0;
-    if (!scratch || !iscratch) {
-        free(scratch);
-        free(iscratch);
-        r->call = FL_CALL_NO_MEMORY;
-        return -1;
-    }
-    const size_t every = s->rec_every ? s->rec_every : 1;
-    double *row = buf;
-    int rc = 0;
-    for (int64_t n = n0; n < n0 + n_steps; n++) {
-        const double t = s->t0 + (double)n * s->h;
-        if (s->jacobi) {
-            for (size_t i = 0; i < s->n_fmu && rc == 0; i++)
-                rc = fl_set_inputs(s, s->order[i], scratch, r);
-            for (size_t i = 0; i < s->n_fmu && rc == 0; i++)
-                rc = fl_do_step(s, s->order[i], t, r);
-            for (size_t i = 0; i < s->n_fmu && rc == 0; i++)
-                rc = fl_get_outputs(s, s->order[i], iscratch, r);
-        } else {
-            for (size_t i = 0; i < s->n_fmu && rc == 0; i++) {
-                const size_t k = s->order[i];
-                rc = fl_set_inputs(s, k, scratch, r);
-                if (rc == 0) rc = fl_do_step(s, k, t, r);
-                if (rc == 0) rc = fl_get_outputs(s, k, iscratch, r);
+    for (int64_t n = n0; n < n1; n++) {
+        const double t = t0 + (double)n * h;
+        for (int64_t k = 0; k < n_ops; k++) {
+            const fl_op *op = &ops[k];
+            int st;
+            switch (op->action) {
+            case FL_WRITE_REAL: {
+                const double *src = (const double *)(bR + (n + op->row) * sR) + op->offset;
+                st = ((fl_set_real_fn)op->fn)(op->component, op->vrs, (size_t)op->count, src);
+                break;
+            }
+            case FL_READ_REAL: {
+                double *dst = (double *)(bR + (n + op->row) * sR) + op->offset;
+                st = ((fl_get_real_fn)op->fn)(op->component, op->vrs, (size_t)op->count, dst);
+                break;
+            }
+            case FL_READ_INT: {
+                int *dst = (int *)(bI + (n + op->row) * sI) + op->offset;
+                st = ((fl_get_int_fn)op->fn)(op->component, op->vrs, (size_t)op->count, dst);
+                break;
+            }
+            case FL_STEP:
+                st = ((fl_do_step_fn)op->fn)(op->component, t, h, 1);
+                break;
+            default:
+                st = -1;
+                break;
+            }
+            if (FL_FAILED(st) || st < 0) {
+                *failed_op = k;
+                *status = st;
+                return n;
             }
         }
-        if (rc != 0) break;
-        r->steps_done++;
-        if ((uint64_t)(n + 1) % every == 0) {
-            for (size_t j = 0; j < s->n_rec; j++) row[j] = s->val[s->rec_src[j]];
-            row += s->n_rec;
-            r->rows++;
-        }
     }
-    free(scratch);
-    free(iscratch);
-    return rc;
+    return n1;
 }
