@@ -182,10 +182,14 @@ static void thrust_at(const rov_plant_params *par, const double T_cmd[ROV_PLANT_
 void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLANT_NT])
 {
     const rov_plant_params *par = &m->par;
-    const int faulted = fault_configured(par) && t >= par->fault_time;
+    /* The fault acts once latched.  Exactly at t_j and not yet latched, the left limit is used:
+     * an ME solver integrating up to the time event evaluates the derivatives at t_j before the
+     * event is handled, and must see the pre-fault thrust there (CS steps latch as they reach
+     * t_j, so their outputs at t_j already show the fault). */
+    const int faulted = fault_configured(par) && (m->fault_latched || t > par->fault_time);
     double T_pre = m->T_pre;
-    /* Not latched yet but at/after t_j (an ME importer asking before its event handling, or the
-     * very first instant): the held saturated command is what would be latched now. */
+    /* Past t_j without a latch (an importer that skipped the time event): the held saturated
+     * command is what would have been latched. */
     if (faulted && !m->fault_latched)
         T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
     thrust_at(par, m->T_cmd, faulted, T_pre, t, T_act);

@@ -53,7 +53,9 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
 /* State := z0, time := t0, commands := 0. par must have passed rov_plant_check_params. */
 void rov_plant_init(rov_plant *m, const rov_plant_params *par, double t0);
 
-/* Actual thrusts at time t for the held commands (saturation, then fault (11)/(12)). */
+/* Actual thrusts at time t for the held commands (saturation, then fault (11)/(12)).  The fault
+ * acts once latched (rov_plant_step / rov_plant_update_fault) or for t > fault_time; exactly at
+ * fault_time and not latched it gives the left limit, as an ME solver needs up to the event. */
 void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLANT_NT]);
 
 /* dz/dt of eq. (1)-(2) for the given actual thrusts. */

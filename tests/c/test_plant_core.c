@@ -344,6 +344,11 @@ static void test_fault_values(void)
     rov_plant_actual_thrust(&m, 69.999, T);
     CHECK(T[1] == 3000.0, "before t_j the saturated command acts: %g", T[1]);
     rov_plant_actual_thrust(&m, 70.0, T);
+    CHECK(T[1] == 3000.0, "at t_j before the event: left limit: %g", T[1]);
+    rov_plant_actual_thrust(&m, 70.001, T);
+    CHECK(T[1] == 2000.0, "past t_j without the event: faulted anyway: %g", T[1]);
+    rov_plant_update_fault(&m, 70.0);
+    rov_plant_actual_thrust(&m, 70.0, T);
     CHECK(T[1] == 2000.0 && T[0] == 0.0, "eq. (11) holds from t_j on (inclusive): %g", T[1]);
     par.fault_value = 0.0;
     rov_plant_init(&m, &par, 0.0);
@@ -450,6 +455,58 @@ static void test_latch_at_step_boundary(void)
     m.T_cmd[2] = 4000.0;
     rov_plant_step(&m, 0.01);
     CHECK(m.fault_latched && m.T_pre == 3000.0, "latch at t0 (saturated): %g", m.T_pre);
+}
+
+/* What a Model Exchange importer does: integrate dz/dt = f(z, T_actual(t)) with its own solver up
+ * to the time event t_j, handle the event (rov_plant_update_fault), continue. */
+static void me_rk4(rov_plant *m, double t0, double t1, int n)
+{
+    const double dt = (t1 - t0) / n;
+    double k1[ROV_PLANT_NZ], k2[ROV_PLANT_NZ], k3[ROV_PLANT_NZ], k4[ROV_PLANT_NZ];
+    double zt[ROV_PLANT_NZ], T[ROV_PLANT_NT];
+    int k, i;
+    for (k = 0; k < n; ++k) {
+        const double t = t0 + k * dt;
+        rov_plant_actual_thrust(m, t, T);
+        rov_plant_derivatives(&m->par, m->z, T, k1);
+        for (i = 0; i < ROV_PLANT_NZ; ++i) zt[i] = m->z[i] + 0.5 * dt * k1[i];
+        rov_plant_actual_thrust(m, t + 0.5 * dt, T);
+        rov_plant_derivatives(&m->par, zt, T, k2);
+        for (i = 0; i < ROV_PLANT_NZ; ++i) zt[i] = m->z[i] + 0.5 * dt * k2[i];
+        rov_plant_derivatives(&m->par, zt, T, k3);
+        for (i = 0; i < ROV_PLANT_NZ; ++i) zt[i] = m->z[i] + dt * k3[i];
+        rov_plant_actual_thrust(m, t + dt, T);
+        rov_plant_derivatives(&m->par, zt, T, k4);
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            m->z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    m->t = t1;
+}
+
+static void test_model_exchange_contract(void)
+{
+    int type;
+    for (type = 1; type <= 2; ++type) {
+        rov_plant_params par;
+        rov_plant cs, me;
+        rov_plant_default_params(&par);
+        par.h_max = 0.01;
+        par.fault_thruster = 1;
+        par.fault_type = type;
+        par.fault_time = 0.3;
+        par.fault_value = -1500.0;
+        par.fault_tau = 0.2;
+        rov_plant_init(&cs, &par, 0.0);
+        cs.T_cmd[0] = 2000; cs.T_cmd[1] = -300; cs.T_cmd[2] = 700; cs.T_cmd[3] = 1200;
+        me = cs;
+        rov_plant_step(&cs, 0.5);
+        me_rk4(&me, 0.0, 0.3, 30);
+        rov_plant_update_fault(&me, 0.3);
+        CHECK(me.fault_latched && me.T_pre == 2000.0, "ME latch %g", me.T_pre);
+        me_rk4(&me, 0.3, 0.5, 20);
+        CHECK(max_abs_diff(cs.z, me.z, ROV_PLANT_NZ) < 1e-13, "type %d: ME path vs CS step %g",
+              type, max_abs_diff(cs.z, me.z, ROV_PLANT_NZ));
+    }
 }
 
 static void test_substep_count(void)
@@ -573,6 +630,7 @@ int main(void)
     test_fault_values();
     test_fault_split();
     test_latch_at_step_boundary();
+    test_model_exchange_contract();
     test_substep_count();
     test_rk4_order();
     test_non_finite();
