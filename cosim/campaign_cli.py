@@ -1,0 +1,300 @@
+"""``rov-cosim campaign``: run a fault campaign, append one row per run, summarise, plot.
+
+Output directory (``--out``, default ``results/campaign``):
+
+* ``campaign.json`` - the validated campaign, its fingerprint and the FMUs' GUIDs (checked on
+  ``--resume``);
+* ``runs.jsonl`` - one JSON object per finished run, appended and flushed as each run finishes,
+  in completion order: an interrupted campaign loses no finished run, and ``--resume`` skips the
+  run indices already there (a half-written last line is dropped);
+* ``runs.csv`` (sorted by run index), ``summary.json``, ``summary.md``, ``confusion.png``,
+  ``delays.png``, ``deviation.png`` - written when the campaign ends (also after Ctrl-C, for
+  what is done).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import os
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from .campaign import SHIPPED_CAMPAIGN, CampaignError, CampaignSpec, load_campaign
+from .campaign_run import ROW_FIELDS, RunTask, default_fmus, run_one
+
+__all__ = ["ResultLog", "run_campaign", "write_summary", "add_parser", "main", "CampaignAbort"]
+
+log = logging.getLogger(__name__)
+
+
+class CampaignAbort(CampaignError):
+    """The campaign cannot start (bad output directory, mismatched resume, missing FMU)."""
+
+
+class ResultLog:
+    """The append-only run log ``runs.jsonl``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def load(self, repair: bool = False) -> dict[int, dict[str, Any]]:
+        """Rows by run index.  A last line without its newline (the process died while writing
+        it) is ignored and, with ``repair``, cut off so that appending starts on a fresh line."""
+        rows: dict[int, dict[str, Any]] = {}
+        if not self.path.exists():
+            return rows
+        data = self.path.read_bytes()
+        good_end = 0
+        pos = 0
+        while pos < len(data):
+            nl = data.find(b"\n", pos)
+            if nl < 0:
+                break
+            line = data[pos:nl].strip()
+            if line:
+                try:
+                    row = json.loads(line)
+                    rows[int(row["index"])] = row
+                except (ValueError, KeyError, TypeError) as exc:
+                    lineno = data.count(b"\n", 0, pos) + 1
+                    raise CampaignAbort(f"{self.path}: line {lineno} is not a result row ({exc}); "
+                                        "move the file away to start over") from None
+            pos = good_end = nl + 1
+        if repair and good_end < len(data):
+            log.warning("%s: dropping a half-written last line", self.path)
+            with open(self.path, "r+b") as fh:
+                fh.truncate(good_end)
+        return rows
+
+    def __enter__(self) -> "ResultLog":
+        self._fh = open(self.path, "a", encoding="utf-8")
+        return self
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._fh.write(json.dumps(row, allow_nan=False, default=_json_default) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def __exit__(self, *exc: object) -> None:
+        self._fh.close()
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _header(spec: CampaignSpec, plant: Path, controller: Path) -> dict[str, Any]:
+    from .fmu import load_model_description
+    guids = {}
+    for name, path in (("plant", plant), ("controller", controller)):
+        try:
+            md = load_model_description(path, validate=True)
+        except Exception as exc:
+            raise CampaignAbort(f"{path}: {exc}" + (" (build the FMUs: .venv/bin/python fmus/build.py --out build)"
+                                                   if not path.exists() else "")) from None
+        guids[name] = md.guid
+    return {"campaign": spec.to_json(), "fingerprint": spec.fingerprint(),
+            "plant": str(plant), "controller": str(controller), "guids": guids}
+
+
+def _check_resume(out: Path, header: dict[str, Any]) -> None:
+    path = out / "campaign.json"
+    if not path.exists():
+        return
+    old = json.loads(path.read_text(encoding="utf-8"))
+    if old.get("fingerprint") != header["fingerprint"]:
+        raise CampaignAbort(f"{out}: holds runs of a different campaign (fingerprint "
+                            f"{old.get('fingerprint')} != {header['fingerprint']}); resume with the "
+                            "same campaign file or choose another --out")
+    if old.get("guids") != header["guids"]:
+        log.warning("the FMUs' GUIDs changed since the first part of this campaign: %s -> %s",
+                    old.get("guids"), header["guids"])
+
+
+def write_summary(out: Path, rows: Sequence[dict[str, Any]], spec: CampaignSpec,
+                  plots: bool = True) -> dict[str, Any]:
+    """Writes runs.csv, summary.json, summary.md and the plots; returns the summary."""
+    from .campaign_stats import summarize, summary_markdown
+    rows = sorted(rows, key=lambda r: r["index"])
+    with open(out / "runs.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=ROW_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in ROW_FIELDS})
+    summary = summarize(rows, spec.to_json())
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    md = summary_markdown(summary, f"Campaign `{spec.name}`: {summary['runs']} runs, seed {spec.seed}")
+    (out / "summary.md").write_text(md, encoding="utf-8")
+    if plots and rows:
+        from .campaign_plots import plot_campaign
+        plot_campaign(rows, summary, out)
+    return summary
+
+
+def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: Path,
+           backend: str) -> Iterator[RunTask]:
+    for i in indices:
+        yield RunTask(spec, i, str(plant), str(controller), backend)
+
+
+def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
+                 scheduler: Any = None, resume: bool = False, backend: str = "auto",
+                 progress: bool = True, plots: bool = True,
+                 plant: Path | None = None, controller: Path | None = None) -> dict[str, Any]:
+    """Runs the runs of ``spec`` not yet in ``out/runs.jsonl`` and writes the summary.
+
+    Raises :class:`CampaignAbort` before anything runs if the output directory holds another
+    campaign (or any runs without ``resume``) or an FMU is missing or invalid.  Ctrl-C stops
+    the campaign after the finished runs are written, writes the summary of what is done and
+    re-raises ``KeyboardInterrupt``.
+    """
+    from .executors import make_executor
+    d_plant, d_ctrl = default_fmus(spec)
+    plant, controller = plant or d_plant, controller or d_ctrl
+    out.mkdir(parents=True, exist_ok=True)
+    header = _header(spec, plant, controller)
+    results = ResultLog(out / "runs.jsonl")
+    if resume:
+        _check_resume(out, header)
+        done = results.load(repair=True)
+    else:
+        done = results.load()
+        if done:
+            raise CampaignAbort(f"{out}: already holds {len(done)} runs; use --resume to continue "
+                                "that campaign or choose another --out")
+        results.path.unlink(missing_ok=True)
+    (out / "campaign.json").write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
+    todo = [i for i in range(spec.runs) if i not in done]
+    if done:
+        log.info("resuming: %d of %d runs done, %d to go", len([i for i in done if i < spec.runs]),
+                 spec.runs, len(todo))
+    interrupted: KeyboardInterrupt | None = None
+    wall0 = time.perf_counter()
+    if todo:
+        from tqdm import tqdm
+        executor = make_executor(workers, scheduler)
+        log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
+        bar = tqdm(total=len(todo), unit="run", desc=spec.name, disable=not progress,
+                   dynamic_ncols=True)
+        alarms = detections = 0
+        try:
+            with results, executor:
+                for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
+                    results.append(row)
+                    done[int(row["index"])] = row
+                    detections += bool(row.get("detected"))
+                    alarms += bool(row.get("false_alarm"))
+                    bar.set_postfix(detected=detections, false_alarms=alarms, refresh=False)
+                    bar.update(1)
+        except KeyboardInterrupt as exc:
+            interrupted = exc
+        finally:
+            bar.close()
+    rows = [r for i, r in done.items() if i < spec.runs]
+    summary = write_summary(out, rows, spec, plots=plots)
+    summary["wall_time_s"] = time.perf_counter() - wall0
+    if interrupted is not None:
+        log.warning("interrupted after %d of %d runs; `--resume` continues", len(rows), spec.runs)
+        raise interrupted
+    return summary
+
+
+# ----------------------------------------------------------------------------- CLI
+
+HELP = "run a Monte Carlo fault campaign and write FDI statistics"
+
+EPILOG = f"""\
+The campaign file (TOML) gives a seed, the number of runs and the ranges the runs draw from;
+the shipped one ({SHIPPED_CAMPAIGN.name}) is used when FILE is "shipped".  Each run's parameters
+depend only on (seed, run index).  Results go to DIR/runs.jsonl as runs finish; --resume skips the
+runs already there.  See docs/campaign.md.
+
+examples:
+  rov-cosim campaign shipped --out results/campaign
+  rov-cosim campaign my.toml --workers 8 --out results/my
+  rov-cosim campaign my.toml --scheduler tcp://10.0.0.5:8786 --out /shared/results/my
+  rov-cosim campaign my.toml --out results/my --resume
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help='campaign TOML file, or "shipped" for the shipped campaign')
+    p.add_argument("--out", metavar="DIR", type=Path, default=Path("results/campaign"),
+                   help="output directory (default: %(default)s)")
+    p.add_argument("--workers", metavar="N", type=int, default=None,
+                   help="local worker processes (default: all cores this process may use)")
+    p.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="run on a Dask distributed cluster at ADDR (e.g. tcp://host:8786); needs dask[distributed]")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in DIR, skipping the runs already recorded")
+    p.add_argument("--runs", metavar="N", type=int, default=None,
+                   help="override the number of runs in the file (same draws for the runs they share)")
+    p.add_argument("--backend", choices=["auto", "compiled", "python"], default="auto",
+                   help="stepping loop: the compiled one when it builds (auto), or Python")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Registers ``campaign`` on an argparse subparsers object; the parser's ``func`` runs it."""
+    p = subparsers.add_parser("campaign", help=HELP, description=HELP, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    p.set_defaults(func=command)
+    return p
+
+
+def command(args: argparse.Namespace) -> int:
+    """Runs the parsed ``campaign`` command; returns the exit code."""
+    try:
+        path = SHIPPED_CAMPAIGN if args.file == "shipped" else Path(args.file)
+        spec = load_campaign(path)
+        if args.runs is not None:
+            if args.runs < 1:
+                raise CampaignError(f"--runs must be >= 1, got {args.runs}")
+            from dataclasses import replace
+            spec = replace(spec, runs=args.runs)
+        if args.workers is not None and args.workers < 1:
+            raise CampaignError(f"--workers must be >= 1, got {args.workers}")
+        summary = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+                               resume=args.resume, backend=args.backend,
+                               progress=not args.no_progress, plots=not args.no_plots)
+    except CampaignError as exc:
+        print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rov-cosim campaign: interrupted; finished runs are in {args.out / 'runs.jsonl'}, "
+              "--resume continues", file=sys.stderr)
+        return 130
+    except Exception as exc:  # executor failures (Dask unreachable, ...) without a traceback
+        from .executors import ExecutorError
+        if isinstance(exc, ExecutorError):
+            print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
+            return 2
+        raise
+    print((args.out / "summary.md").read_text(encoding="utf-8"), end="")
+    print(f"wrote {args.out}/ (runs.jsonl, runs.csv, summary.json, summary.md"
+          + ("" if args.no_plots else ", confusion.png, delays.png, deviation.png")
+          + f") in {summary['wall_time_s']:.1f} s")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cosim.campaign_cli`` (the same as ``rov-cosim campaign``)."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    p = argparse.ArgumentParser(prog="rov-cosim campaign", description=HELP, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    return command(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
