@@ -93,7 +93,8 @@ class FMUComponent(Component):
         for v in self.md.modelVariables:
             self._vars[v.name] = _Var(v.name, v.valueReference, _KIND_OF_TYPE.get(v.type, v.type),
                                       v.causality, v.variability, v.start)
-        self.default_step = self.md.defaultExperiment.stepSize if self.md.defaultExperiment else None
+        de = self.md.defaultExperiment
+        self.default_step = float(de.stepSize) if de is not None and de.stepSize else None
         self._unzipdir: str | None = None
         self._slave: fmi2.FMU2Slave | None = None
         self._c: int | None = None

@@ -227,6 +227,13 @@ class RunResult:
         return f"stopped{where} at t={self.stop_time:g} s after {self.steps_done} of {self.steps_planned} steps: {self.error}"
 
 
+class _Stop(Exception):
+    def __init__(self, n_done: int, error: BaseException | None, stopped_in: str | None,
+                 interrupted: bool = False) -> None:
+        super().__init__()
+        self.n_done, self.error, self.stopped_in, self.interrupted = n_done, error, stopped_in, interrupted
+
+
 @dataclass
 class _Block:
     """Columns of one component in the record buffers."""
@@ -413,29 +420,12 @@ class Master:
             plan = StepPlan(start_time, step_size, R, I, ops)
             self.backend.prepare(plan)
             n_done = 0
-            while n_done < n_steps:
-                n1 = min(n_steps, n_done + chunk)
-                out = self.backend.advance(n_done, n1)
-                if progress is not None:
-                    progress(out.steps_done, n_steps)
-                n_done = out.steps_done
-                if out.failed_op is not None:
-                    op = ops[out.failed_op]
-                    t = start_time + n_done * step_size
-                    fail = getattr(op.component, "fail", None)
-                    error = (fail(op.function, out.status, t) if fail
-                             else FMUError(op.component.name, op.function, out.status, t))
-                    stopped_in = op.component.name
-                    break
-                if out.interrupted:
-                    error, interrupted = out.error, True
-                    break
-                if out.error is not None:
-                    error = out.error
-                    stopped_in = getattr(out.error, "instance", None)
-                    if isinstance(out.error, FMUError) and out.error.time is None:
-                        out.error.time = start_time + n_done * step_size
-                    break
+            try:
+                self._loop(n_done, n_steps, chunk, progress, ops, start_time, step_size)
+            except _Stop as stop:
+                n_done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
+            else:
+                n_done = n_steps
             done = n_done
         wall = _time.perf_counter() - wall0
         rows = max(done, 0) + 1 if n_done >= 0 else 1
@@ -444,9 +434,36 @@ class Master:
         for k, c in enumerate(icols):
             columns[c] = I[:rows, k].copy()
         if error is not None and not interrupted:
-            log.error("%s", error)
+            log.debug("run stopped: %s", error)
         return RunResult(time, columns, max(done, 0), n_steps, self.exchange, list(self.order), step_size,
                          wall, error, stopped_in, interrupted)
+
+    def _loop(self, n_done: int, n_steps: int, chunk: int, progress: Callable[[int, int], None] | None,
+              ops: list[Op], start_time: float, step_size: float) -> None:
+        """Advance in chunks (progress between them); raise _Stop with what happened."""
+        try:
+            while n_done < n_steps:
+                n1 = min(n_steps, n_done + chunk)
+                out = self.backend.advance(n_done, n1)
+                n_done = out.steps_done
+                if progress is not None:
+                    progress(n_done, n_steps)
+                t = start_time + n_done * step_size
+                if out.failed_op is not None:
+                    op = ops[out.failed_op]
+                    fail = getattr(op.component, "fail", None)
+                    error = (fail(op.function, out.status, t) if fail
+                             else FMUError(op.component.name, op.function, out.status, t))
+                    raise _Stop(n_done, error, op.component.name)
+                if out.interrupted:
+                    raise _Stop(n_done, out.error, None, interrupted=True)
+                if out.error is not None:
+                    err = out.error
+                    if isinstance(err, FMUError) and err.time is None:
+                        err.time = t
+                    raise _Stop(n_done, err, getattr(err, "instance", None))
+        except KeyboardInterrupt as exc:
+            raise _Stop(n_done, exc, None, interrupted=True) from None
 
     def _initialize(self, blocks: dict[str, _Block], R: np.ndarray, I: np.ndarray, start: float, stop: float,
                     parameters: dict[str, dict[str, float | int | bool]]) -> None:

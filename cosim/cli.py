@@ -1,0 +1,340 @@
+"""``rov-cosim``: command line of the co-simulation master (also ``python -m cosim``).
+
+Subcommands are registered in :data:`COMMANDS` with :func:`command`; other modules add theirs
+the same way and are imported by :func:`main` if they exist (see :data:`PLUGIN_MODULES`), or
+through the ``rov_cosim.commands`` entry-point group::
+
+    # cosim/campaign.py
+    from cosim.cli import command
+
+    @command("campaign", help="Monte Carlo fault campaign", description="...")
+    def configure(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+        p.add_argument(...)
+        return run_campaign          # called with the parsed arguments; returns the exit code
+
+Exit codes: 0 success, 1 the run stopped early (FMU error), 2 bad usage or an invalid scenario,
+130 interrupted (Ctrl-C). Errors are one line on stderr, no traceback (``-vv`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import math
+import sys
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Sequence
+
+from . import __version__
+from .errors import CosimError, FMUError, ScenarioError
+
+__all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
+
+PROG = "rov-cosim"
+PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign", "cosim.benchmark")
+EXIT_OK, EXIT_STOPPED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+Runner = Callable[[argparse.Namespace], int]
+Configure = Callable[[argparse.ArgumentParser], Runner]
+
+
+@dataclass
+class Command:
+    name: str
+    help: str
+    description: str
+    configure: Configure
+
+
+COMMANDS: dict[str, Command] = {}
+
+
+def command(name: str, help: str, description: str = "") -> Callable[[Configure], Configure]:
+    """Register a subcommand: the decorated function adds its arguments and returns its runner."""
+    def deco(fn: Configure) -> Configure:
+        COMMANDS[name] = Command(name, help, description or help, fn)
+        return fn
+    return deco
+
+
+log = logging.getLogger("cosim")
+
+
+def setup_logging(verbose: int, quiet: bool = False) -> None:
+    level = logging.ERROR if quiet else [logging.WARNING, logging.INFO, logging.DEBUG][min(verbose, 2)]
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root.addHandler(h)
+    root.setLevel(level)
+
+
+def add_common_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="more messages (-v: info, -vv: debug, FMU log messages and tracebacks)")
+    p.add_argument("-q", "--quiet", action="store_true", help="errors only, no progress bar")
+
+
+def _fmu_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fmus", metavar="DIR", default="build",
+                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: %(default)s)")
+    p.add_argument("--plant", metavar="FMU", help="plant FMU (default: DIR/ROVPlant.fmu)")
+    p.add_argument("--controller", metavar="FMU", help="controller FMU (default: DIR/ROVController.fmu)")
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, not {text}")
+    return v
+
+
+class _Progress:
+    """tqdm on stderr, only on a TTY and only for runs that last longer than ~2 s."""
+
+    def __init__(self, enabled: bool, desc: str) -> None:
+        self.bar = None
+        self.enabled = enabled and sys.stderr.isatty()
+        self.desc = desc
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, desc=self.desc, unit="step", unit_scale=True, delay=2.0,
+                            file=sys.stderr, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---------------------------------------------------------------------- run
+@command("run", help="run a scenario (default: the paper's Section V) and write CSV, summary, figures, report",
+         description="Run a scenario on ROVPlant.fmu + ROVController.fmu and write results.csv, summary.json, "
+                     "fig2..fig5 PNGs and report.md into --out.")
+def _configure_run(p: argparse.ArgumentParser) -> Runner:
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the shipped paper.toml)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: results/<scenario name>)")
+    _fmu_arguments(p)
+    p.add_argument("--ssp", metavar="FILE", help="take components, connections and parameter values from this "
+                   "SSP archive instead of --fmus and the scenario's parameters")
+    p.add_argument("--exchange", choices=("gauss-seidel", "jacobi"),
+                   help="exchange scheme (default: the scenario's; gauss-seidel steps the controller first)")
+    p.add_argument("--step", type=_positive, metavar="S", help="communication step in s (default: the scenario's, "
+                   "else the controller FMU's DefaultExperiment stepSize)")
+    p.add_argument("--stop", type=_positive, metavar="S", help="stop time in s (default: the scenario's)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
+    return _run
+
+
+def _run(a: argparse.Namespace) -> int:
+    from .run import simulate, simulate_ssp_system, write_outputs
+    from .scenario import load_scenario
+
+    sc = load_scenario(a.scenario)
+    sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop)
+    out = Path(a.out) if a.out else Path("results") / sc.name
+    bar = _Progress(not a.quiet, sc.name)
+    try:
+        if a.ssp:
+            result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar)
+        else:
+            result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar)
+    finally:
+        bar.close()
+    outputs = write_outputs(result, sc, out, plots=not a.no_plots)
+    s = outputs.summary_data
+    if not result.completed:
+        where = f" in {result.stopped_in}" if result.stopped_in else ""
+        what = "interrupted" if result.interrupted else f"stopped{where}"
+        print(f"{PROG}: {what} at t={result.stop_time:g} s ({result.steps_done} of {result.steps_planned} steps)"
+              + (f": {result.error}" if result.error is not None and not result.interrupted else "")
+              + f"; partial results written to {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED if result.interrupted else EXIT_STOPPED
+    det, iso = s["detection"], s["isolation"]
+    pre = s["errors_pre_fault"]
+    lines = [f"{sc.name}: {s['stop_reason']} in {s['wall_time_s']:.2f} s wall ({s['us_per_step']:.2f} us/step), "
+             f"step {s['step_s']:g} s, {s['exchange']}"]
+    if det["time_s"] is not None:
+        lines.append(f"  detected at {det['time_s']:.3f} s, isolated T{iso['thruster']} at "
+                     f"{iso['time_s'] if iso['time_s'] is not None else float('nan'):.3f} s")
+    else:
+        lines.append("  no fault detected")
+    if pre["x_m"] is not None:
+        lines.append(f"  max error {pre['window_s'][0]:g}-{pre['window_s'][1]:g} s: x {pre['x_m']:.2e} m, "
+                     f"y {pre['y_m']:.2e} m, phi {pre['phi_deg']:.3f} deg")
+    rec = s.get("errors_recovered")
+    if rec and rec["x_m"] is not None:
+        lines.append(f"  max error {rec['window_s'][0]:g}-{rec['window_s'][1]:g} s: x {rec['x_m']:.2e} m, "
+                     f"y {rec['y_m']:.2e} m, phi {rec['phi_deg']:.3f} deg")
+    lines.append(f"  peak thrust {s['peak_thrust_N']:.0f} N; results in {out}/ (report.md)")
+    print("\n".join(lines))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- validate
+@command("validate", help="check a scenario file, the FMUs and an SSP archive without running",
+         description="Validate a scenario (schema and values), the FMUs (fmpy.validation, loadable, interface "
+                     "names of DESIGN section 4) and optionally an SSP archive. Exit 0 if all is well.")
+def _configure_validate(p: argparse.ArgumentParser) -> Runner:
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the shipped paper.toml)")
+    _fmu_arguments(p)
+    p.add_argument("--ssp", metavar="FILE", help="also read and check this SSP archive")
+    p.add_argument("--no-fmus", action="store_true", help="only check the scenario")
+    return _validate
+
+
+def _validate(a: argparse.Namespace) -> int:
+    from .fmu import FMUComponent
+    from .run import check_overrides, resolve_fmus
+    from .scenario import load_scenario
+    from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+
+    sc = load_scenario(a.scenario)
+    print(f"scenario {sc.source}: ok")
+    if a.no_fmus:
+        return EXIT_OK
+    pp, cp = resolve_fmus(a.fmus, a.plant, a.controller)
+    with FMUComponent(pp, PLANT) as p, FMUComponent(cp, CONTROLLER) as c:
+        comps = {PLANT: p, CONTROLLER: c}
+        for conn in ROV_CONNECTIONS:
+            for inst, var, want in ((conn.src, conn.src_var, "output"), (conn.dst, conn.dst_var, "input")):
+                if not comps[inst].has_variable(var) or comps[inst].causality(var) != want:
+                    raise FMUError(comps[inst].name, "interface check", detail=f"{var} must be an {want}")
+        check_overrides(sc, comps)
+        print(f"{pp}: ok ({len(p.variable_names)} variables)")
+        print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
+    if a.ssp:
+        from .ssp import read_ssp
+        spec = read_ssp(a.ssp)
+        print(f"{a.ssp}: ok ({len(spec.components)} components, {len(spec.connections)} connections)")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- pack-ssp
+@command("pack-ssp", help="write rov_system.ssp (SSP 1.0: SystemStructure.ssd + both FMUs under resources/)",
+         description="Pack both FMUs and the system (connections, parameter values of a scenario, step size) "
+                     "into an SSP 1.0 archive that fmpy, libcosim and ecos can run.")
+def _configure_pack(p: argparse.ArgumentParser) -> Runner:
+    _fmu_arguments(p)
+    p.add_argument("-o", "--output", metavar="FILE", default="build/rov_system.ssp",
+                   help="archive to write (default: %(default)s)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario whose parameter values are bound (default: paper)")
+    p.add_argument("--step", type=_positive, metavar="S", help="step size annotation (default: the scenario's, "
+                   "else the controller's DefaultExperiment)")
+    return _pack
+
+
+def _pack(a: argparse.Namespace) -> int:
+    from .run import resolve_fmus
+    from .scenario import load_scenario
+    from .ssp import pack_rov_ssp
+
+    sc = load_scenario(a.scenario)
+    pp, cp = resolve_fmus(a.fmus, a.plant, a.controller)
+    path = pack_rov_ssp(pp, cp, a.output, sc, step=a.step)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- info
+@command("info", help="show the interface of an FMU or the content of an SSP archive",
+         description="Print the variables (name, causality, variability, type, start, unit) of FMUs, or the "
+                     "components, connections and parameter values of an SSP archive.")
+def _configure_info(p: argparse.ArgumentParser) -> Runner:
+    p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs in build/)")
+    return _info
+
+
+def _info(a: argparse.Namespace) -> int:
+    from .fmu import load_model_description
+    files = a.files or ["build/ROVPlant.fmu", "build/ROVController.fmu"]
+    for f in files:
+        if f.endswith(".ssp"):
+            from .ssp import read_ssp
+            spec = read_ssp(f)
+            print(f"{f}: SSP, step {spec.step_size}")
+            for c in spec.components:
+                print(f"  component {c.name}: {c.source.name}, {len(c.parameters)} parameter values")
+                for k, v in c.parameters.items():
+                    print(f"      {k} = {v}")
+            for conn in spec.connections:
+                print(f"  {conn}")
+            continue
+        md = load_model_description(f, validate=False)
+        de = md.defaultExperiment
+        print(f"{f}: {md.modelName}, FMI {md.fmiVersion}, guid {md.guid}")
+        if de:
+            print(f"  default experiment: start {de.startTime}, stop {de.stopTime}, step {de.stepSize}")
+        print(f"  {'name':18} {'causality':12} {'variability':12} {'type':8} {'start':>12} unit")
+        for v in md.modelVariables:
+            unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
+            print(f"  {v.name:18} {v.causality:12} {v.variability:12} {v.type:8} {str(v.start or ''):>12} {unit}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- main
+def _load_plugins() -> None:
+    for mod in PLUGIN_MODULES:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+    try:
+        eps = metadata.entry_points(group="rov_cosim.commands")
+    except Exception:  # pragma: no cover
+        eps = []
+    for ep in eps:
+        ep.load()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    _load_plugins()
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Co-simulation master for the fault-tolerant ROV FMUs (ROVPlant.fmu, ROVController.fmu), "
+        "built on FMPy.", epilog=f"Run '{PROG} <command> --help' for the options of a command. "
+        f"Example: {PROG} run --out results/paper")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="<command>")
+    for cmd in COMMANDS.values():
+        sp = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
+        runner = cmd.configure(sp)
+        if not any(a.dest == "verbose" for a in sp._actions):
+            add_common_arguments(sp)
+        sp.set_defaults(_runner=runner)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    if not getattr(a, "_runner", None):
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    setup_logging(a.verbose, a.quiet)
+    try:
+        return int(a._runner(a) or 0)
+    except ScenarioError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except CosimError as exc:
+        if a.verbose >= 2:
+            log.exception("details")
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_STOPPED
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

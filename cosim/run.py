@@ -1,0 +1,123 @@
+"""Run a scenario on the ROV system and write its results: the library entry point of ``rov-cosim run``.
+
+:func:`simulate` returns the :class:`~cosim.master.RunResult` (no files); :func:`write_outputs`
+writes results.csv, summary.json, the four figures and report.md. A campaign can call
+:func:`simulate` with ``plant_factory``/``controller_factory`` to reuse loaded FMUs' paths and
+skip the figures.
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .component import Component
+from .errors import ScenarioError
+from .fmu import FMUComponent
+from .master import Master, RunResult
+from .results import summarize, write_csv, write_summary
+from .scenario import Scenario
+from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+
+__all__ = ["simulate", "write_outputs", "resolve_fmus", "Outputs", "DEFAULT_STEP"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_STEP = 0.01  # used only if neither the scenario nor the controller FMU gives one
+
+
+def resolve_fmus(fmu_dir: str | Path = "build", plant: str | Path | None = None,
+                 controller: str | Path | None = None) -> tuple[Path, Path]:
+    d = Path(fmu_dir)
+    return (Path(plant) if plant else d / "ROVPlant.fmu", Path(controller) if controller else d / "ROVController.fmu")
+
+
+def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
+    """Raw [plant]/[controller] overrides must name settable variables of the loaded FMUs."""
+    for inst, table in ((PLANT, scenario.plant), (CONTROLLER, scenario.controller)):
+        comp = comps[inst]
+        for key in table:
+            if not comp.has_variable(key):
+                raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key!r} is not a variable of {comp.name}")
+            if comp.causality(key) not in ("parameter", "input"):
+                raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key!r} is a {comp.causality(key)} of "
+                                    f"{comp.name}, not a parameter or input")
+
+
+def simulate(scenario: Scenario, plant: str | Path | None = None, controller: str | Path | None = None, *,
+             fmu_dir: str | Path = "build",
+             plant_factory: Callable[[], Component] | None = None,
+             controller_factory: Callable[[], Component] | None = None,
+             validate: bool = True, progress: Callable[[int, int], None] | None = None,
+             backend: str = "python", record: dict[str, list[str]] | None = None) -> RunResult:
+    """Load both components, run the scenario, close them (always), return what was recorded."""
+    plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
+    with ExitStack() as stack:
+        p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate)
+        stack.enter_context(p)
+        c = controller_factory() if controller_factory else FMUComponent(ctrl_path, CONTROLLER, validate=validate)
+        stack.enter_context(c)
+        check_overrides(scenario, {PLANT: p, CONTROLLER: c})
+        step = scenario.step or c.default_step or DEFAULT_STEP
+        scenario = scenario.with_overrides(step=step)
+        nominal = {k: float(p.start_value(k)) for k in scenario.perturbed}  # type: ignore[arg-type]
+        params = scenario.parameters(nominal)
+        master = Master([c, p], ROV_CONNECTIONS, exchange=scenario.exchange,  # type: ignore[arg-type]
+                        order=[CONTROLLER, PLANT], record=record, backend=backend)
+        log.info("running %s: %g..%g s, step %g s, %s (order %s)", scenario.name, scenario.start, scenario.stop,
+                 step, scenario.exchange, ", ".join(master.order))
+        return master.run(scenario.stop, step, scenario.start, params, progress=progress)
+
+
+@dataclass
+class Outputs:
+    csv: Path
+    summary: Path
+    report: Path
+    figures: list[Path]
+    summary_data: dict[str, Any]
+
+
+def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, plots: bool = True,
+                  extra: dict[str, Any] | None = None) -> Outputs:
+    """results.csv, summary.json, fig2..fig5 PNGs and report.md in ``out_dir`` (created)."""
+    from .plots import plot_all
+    from .report import write_report
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv = write_csv(result, out / "results.csv")
+    summary = summarize(result, scenario, extra)
+    figs: list[Path] = []
+    if plots and len(result.time) > 1:
+        figs = plot_all(result.time, result.columns, out, scenario.set_point,
+                        scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
+                        title=scenario.name)
+    js = write_summary(summary, out / "summary.json")
+    rep = write_report(summary, out)
+    return Outputs(csv, js, rep, figs, summary)
+
+
+def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool = True,
+                        progress: Callable[[int, int], None] | None = None, backend: str = "python",
+                        exchange: str | None = None) -> RunResult:
+    """Run the system of an SSP archive: its components, connections and bound parameter values.
+
+    The scenario supplies the horizon, the exchange scheme and the step (else the SSP's OSP step
+    annotation, else the controller's default); its own parameter values are *not* applied.
+    """
+    from .ssp import open_ssp
+
+    with open_ssp(ssp) as spec, ExitStack() as stack:
+        comps = [stack.enter_context(FMUComponent(c.source, c.name, validate=validate)) for c in spec.components]
+        names = [c.name for c in comps]
+        order = [CONTROLLER, PLANT] if set(names) == {CONTROLLER, PLANT} else names
+        by_name = {c.name: c for c in comps}
+        step = scenario.step or spec.step_size or by_name.get(CONTROLLER, comps[0]).default_step or DEFAULT_STEP
+        master = Master(comps, spec.connections, exchange=(exchange or scenario.exchange),  # type: ignore[arg-type]
+                        order=order, backend=backend)
+        params = {c.name: dict(c.parameters) for c in spec.components}
+        return master.run(scenario.stop, step, scenario.start, params, progress=progress)

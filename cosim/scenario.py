@@ -1,0 +1,247 @@
+"""Scenarios in TOML, validated before anything is loaded.
+
+A scenario says what the paper's Section V says (set point, current, parameter perturbation, fault,
+step, horizon, exchange scheme) plus optional raw overrides by FMU variable name. Every problem is
+reported as one :class:`~cosim.errors.ScenarioError` line naming the file, the table and the key.
+
+The shipped default is ``cosim/data/paper.toml`` (DESIGN §6).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+
+__all__ = ["Scenario", "Fault", "Evaluation", "load_scenario", "parse_scenario", "default_scenario_path",
+           "FAULT_TYPES", "PARAMETERS"]
+
+PARAMETERS = tuple(f"p{i}" for i in range(1, 10))
+# scenario spelling -> (plant fault_type code, whether the value is forced to 0)
+FAULT_TYPES = {"none": 0, "stuck": 1, "dead": 1, "incipient": 2}
+EXCHANGES = ("gauss-seidel", "jacobi")
+
+Value = float | int | bool
+
+
+@dataclass(frozen=True)
+class Fault:
+    thruster: int = 0            # 0 = no fault, 1..4
+    type: str = "none"           # none | stuck (eq. 11) | dead (stuck at 0) | incipient (eq. 12)
+    time: float = 70.0           # t_j [s]
+    value: float = 0.0           # T-bar [N]
+    tau: float = 1.0             # theta_j [s] (incipient only)
+
+    @property
+    def active(self) -> bool:
+        return self.thruster != 0 and self.type != "none"
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Windows and tolerances of the numbers in summary.json (the controller issue's figures)."""
+
+    settled_from: float = 40.0          # start of the pre-fault window [s]
+    recovered_by: float = 100.0         # start of the post-fault window [s]
+    position_tolerance: float = 0.01    # m
+    yaw_tolerance_deg: float = 0.5
+    detection_deadline: float = 0.2     # s after the fault
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "scenario"
+    description: str = ""
+    start: float = 0.0
+    stop: float = 150.0
+    step: float | None = None           # None: the controller FMU's DefaultExperiment stepSize
+    exchange: str = "gauss-seidel"
+    x_ref: float = 1.0
+    y_ref: float = 1.0
+    phi_ref_deg: float = 30.0
+    Vcx: float = 0.1
+    Vcy: float = 0.1
+    initial: dict[str, float] = field(default_factory=dict)      # plant x0, y0, phi0, ...
+    perturbation: float = 0.0           # relative change of the plant's p_i (controller keeps nominal)
+    perturbed: tuple[str, ...] = PARAMETERS
+    fault: Fault = Fault()
+    evaluation: Evaluation = Evaluation()
+    plant: dict[str, Value] = field(default_factory=dict)        # raw overrides by FMU variable name
+    controller: dict[str, Value] = field(default_factory=dict)
+    source: str = "<built-in>"
+
+    def with_overrides(self, **kw: Any) -> "Scenario":
+        """A copy with experiment values replaced (CLI --step/--stop/--exchange), re-validated."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        new = replace(self, **kw)
+        _check_experiment(new, f"{self.source} (command line)")
+        return new
+
+    def parameters(self, plant_nominal: dict[str, float]) -> dict[str, dict[str, Value]]:
+        """Values to set before initialization, per instance (``plant``, ``controller``).
+
+        ``plant_nominal`` holds the plant FMU's start values of the perturbed parameters; the
+        plant gets ``nominal * (1 + perturbation)``, the controller keeps its own nominal values.
+        """
+        plant: dict[str, Value] = {"Vcx": self.Vcx, "Vcy": self.Vcy}
+        for k, v in self.initial.items():
+            plant[k] = v
+        for p in self.perturbed:
+            if self.perturbation:
+                plant[p] = plant_nominal[p] * (1.0 + self.perturbation)
+        f = self.fault
+        plant["fault_thruster"] = f.thruster if f.active else 0
+        plant["fault_type"] = FAULT_TYPES[f.type] if f.active else 0
+        plant["fault_time"] = f.time
+        plant["fault_value"] = 0.0 if f.type == "dead" else f.value
+        if f.type == "incipient":
+            plant["fault_tau"] = f.tau
+        plant.update(self.plant)
+        controller: dict[str, Value] = {"x_ref": self.x_ref, "y_ref": self.y_ref,
+                                        "phi_ref": math.radians(self.phi_ref_deg), "Vcx": self.Vcx, "Vcy": self.Vcy}
+        controller.update(self.controller)
+        return {"plant": plant, "controller": controller}
+
+    @property
+    def set_point(self) -> tuple[float, float, float]:
+        return (self.x_ref, self.y_ref, math.radians(self.phi_ref_deg))
+
+
+# ---------------------------------------------------------------------- schema
+_Num = (int, float)
+_SCHEMA: dict[str, dict[str, tuple]] = {
+    "": {"name": (str,), "description": (str,)},
+    "experiment": {"start": _Num, "stop": _Num, "step": _Num, "exchange": (str,)},
+    "set_point": {"x": _Num, "y": _Num, "phi_deg": _Num},
+    "current": {"Vcx": _Num, "Vcy": _Num},
+    "initial": {k: _Num for k in ("x0", "y0", "phi0", "x_dot0", "y_dot0", "phi_dot0")},
+    "perturbation": {"relative": _Num, "parameters": (list,)},
+    "fault": {"thruster": (int,), "type": (str,), "time": _Num, "value": _Num, "tau": _Num},
+    "evaluation": {"settled_from": _Num, "recovered_by": _Num, "position_tolerance": _Num,
+                   "yaw_tolerance_deg": _Num, "detection_deadline": _Num},
+    "plant": {},        # free: FMU variable names, checked against the FMU when it is loaded
+    "controller": {},
+}
+_TYPE_WORD = {str: "a string", list: "a list", int: "an integer", float: "a number", bool: "true/false"}
+
+
+def default_scenario_path() -> Path:
+    return Path(str(resources.files("cosim") / "data" / "paper.toml"))
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Read and validate a scenario file (default: the paper's)."""
+    p = Path(path) if path is not None else default_scenario_path()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"scenario {p}: cannot read: {exc.strerror}") from None
+    return parse_scenario(text, str(p))
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario {source}: not valid TOML: {exc}") from None
+
+    def err(where: str, msg: str) -> ScenarioError:
+        return ScenarioError(f"scenario {source}: {where}{msg}")
+
+    for key, value in data.items():
+        if key in _SCHEMA and key:
+            if not isinstance(value, dict):
+                raise err("", f"[{key}] must be a table")
+        elif key not in _SCHEMA[""]:
+            raise err("", f"unknown key {key!r} (known: {', '.join(k for k in _SCHEMA if k)}, name, description)")
+    tables: dict[str, dict[str, Any]] = {"": {k: v for k, v in data.items() if k in _SCHEMA[""]}}
+    for tname, schema in _SCHEMA.items():
+        if not tname:
+            continue
+        tables[tname] = data.get(tname, {})
+    for tname, table in tables.items():
+        schema = _SCHEMA[tname]
+        where = f"[{tname}] " if tname else ""
+        for key, value in table.items():
+            if tname in ("plant", "controller"):
+                if not isinstance(value, (bool, int, float)):
+                    raise err(where, f"{key} must be a number or true/false, not {type(value).__name__}")
+                continue
+            if key not in schema:
+                raise err(where, f"unknown key {key!r} (known: {', '.join(schema)})")
+            types = schema[key]
+            ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+            if not ok:
+                word = "a number" if types == _Num else _TYPE_WORD[types[0]]
+                raise err(where, f"{key} must be {word}, not {type(value).__name__} {value!r}")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise err(where, f"{key} must be finite, not {value}")
+
+    exp, sp, cur, ini = tables["experiment"], tables["set_point"], tables["current"], tables["initial"]
+    pert, flt, ev = tables["perturbation"], tables["fault"], tables["evaluation"]
+    perturbed = pert.get("parameters", list(PARAMETERS))
+    for p in perturbed:
+        if p not in PARAMETERS:
+            raise err("[perturbation] ", f"parameters: {p!r} is not one of p1..p9")
+    ftype = flt.get("type", "stuck" if flt else "none")
+    if ftype not in FAULT_TYPES:
+        raise err("[fault] ", f"type must be one of {', '.join(FAULT_TYPES)}, not {ftype!r}")
+    fault = Fault(thruster=int(flt.get("thruster", 0 if ftype == "none" else 2)), type=ftype,
+                  time=float(flt.get("time", 70.0)), value=float(flt.get("value", 0.0)),
+                  tau=float(flt.get("tau", 1.0)))
+    sc = Scenario(
+        name=str(tables[""].get("name", Path(source).stem)),
+        description=str(tables[""].get("description", "")),
+        start=float(exp.get("start", 0.0)), stop=float(exp.get("stop", 150.0)),
+        step=float(exp["step"]) if "step" in exp else None,
+        exchange=str(exp.get("exchange", "gauss-seidel")),
+        x_ref=float(sp.get("x", 1.0)), y_ref=float(sp.get("y", 1.0)), phi_ref_deg=float(sp.get("phi_deg", 30.0)),
+        Vcx=float(cur.get("Vcx", 0.1)), Vcy=float(cur.get("Vcy", 0.1)),
+        initial={k: float(v) for k, v in ini.items()},
+        perturbation=float(pert.get("relative", 0.0)), perturbed=tuple(perturbed),
+        fault=fault, evaluation=Evaluation(**{k: float(v) for k, v in ev.items()}),
+        plant=dict(tables["plant"]), controller=dict(tables["controller"]), source=source)
+    _check_values(sc, source)
+    return sc
+
+
+def _check_experiment(sc: Scenario, source: str) -> None:
+    def bad(msg: str) -> ScenarioError:
+        return ScenarioError(f"scenario {source}: {msg}")
+    if sc.exchange not in EXCHANGES:
+        raise bad(f"[experiment] exchange must be one of {', '.join(EXCHANGES)}, not {sc.exchange!r}")
+    if sc.step is not None and not sc.step > 0:
+        raise bad(f"[experiment] step must be > 0 s, not {sc.step:g}")
+    if not sc.stop > sc.start:
+        raise bad(f"[experiment] stop ({sc.stop:g} s) must be after start ({sc.start:g} s)")
+    if sc.step is not None:
+        n = (sc.stop - sc.start) / sc.step
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise bad(f"[experiment] stop - start = {sc.stop - sc.start:g} s is not a whole number of steps of {sc.step:g} s")
+
+
+def _check_values(sc: Scenario, source: str) -> None:
+    def bad(msg: str) -> ScenarioError:
+        return ScenarioError(f"scenario {source}: {msg}")
+    _check_experiment(sc, source)
+    f = sc.fault
+    if not 0 <= f.thruster <= 4:
+        raise bad(f"[fault] thruster must be 0 (none) or 1..4, not {f.thruster}")
+    if f.type != "none" and f.thruster == 0:
+        raise bad(f"[fault] type {f.type!r} needs a thruster 1..4")
+    if f.active and not sc.start <= f.time:
+        raise bad(f"[fault] time ({f.time:g} s) is before the start ({sc.start:g} s)")
+    if f.type == "incipient" and not f.tau > 0:
+        raise bad(f"[fault] tau must be > 0 s for an incipient fault, not {f.tau:g}")
+    if f.type == "dead" and f.value != 0.0:
+        raise bad("[fault] a dead thruster has value 0; use type = \"stuck\" for another value")
+    if not sc.perturbation > -1.0:
+        raise bad(f"[perturbation] relative must be > -1 (parameters stay positive), not {sc.perturbation:g}")
+    ev = sc.evaluation
+    if ev.position_tolerance <= 0 or ev.yaw_tolerance_deg <= 0 or ev.detection_deadline <= 0:
+        raise bad("[evaluation] tolerances and the detection deadline must be > 0")
