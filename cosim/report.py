@@ -33,7 +33,7 @@ def write_report(summary: dict[str, Any], out_dir: str | Path, name: str = "repo
     lines += ["| quantity | value |", "|---|---|",
               f"| detection time | {_n(det['time_s'], '.3f', ' s')} (delay {_n(det['delay_s'], '.3f', ' s')}) |",
               f"| false alarm before the fault | {_n(det['false_alarm'])} |",
-              f"| isolated thruster | {("T" + str(iso["thruster"])) if iso["thruster"] else "none"} at {_n(iso['time_s'], '.3f', ' s')} (delay {_n(iso['delay_s'], '.3f', ' s')}) |",
+              f"| isolated thruster | {('T' + str(iso['thruster'])) if iso['thruster'] else 'none'} at {_n(iso['time_s'], '.3f', ' s')} (delay {_n(iso['delay_s'], '.3f', ' s')}) |",
               f"| estimated actual thrust of the isolated thruster | {_n(iso['fault_estimate_N'], '.1f', ' N')} |",
               f"| max error {pre['window_s'][0]:g}-{pre['window_s'][1]:g} s (x, y, phi) | "
               f"{_n(pre['x_m'], '.2e', ' m')}, {_n(pre['y_m'], '.2e', ' m')}, {_n(pre['phi_deg'], '.3f', ' deg')} |"]
