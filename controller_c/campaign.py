@@ -96,9 +96,14 @@ def random_runs(exe: Path, n: int, h: float, scheme: str, extra: dict[str, objec
     env = [max(r[f"s_env{i}"] for r in res) for i in (1, 2, 3)]
     arm = max(r["t_armed"] for r in res)
     err = max(max(r["pre_dx"], r["pre_dy"]) for r in res)
+    dmax = [max(r[f"d{i}"] for r in res) for i in (1, 2, 3)]
+    ddot = [max(r[f"ddot{i}"] for r in res) for i in (1, 2, 3)]
+    emax = [max(r[f"es{i}"] for r in res) for i in (1, 2, 3)]
     print(f"{n} seeded fault-free runs: detections in seeds {det or 'none'}; surface envelope "
           f"after arming |s| <= {env[0]:.3e} {env[1]:.3e} {env[2]:.3e}; armed by {arm:.2f} s; "
-          f"max |x-1|,|y-1| over 40-70 s {err:.2e} m")
+          f"max |x-1|,|y-1| over 40-70 s {err:.2e} m\n  after arming: |d| <= "
+          f"{dmax[0]:.3e} {dmax[1]:.3e} {dmax[2]:.3e}, |d_dot| <= {ddot[0]:.3e} {ddot[1]:.3e} "
+          f"{ddot[2]:.3e}, |e| <= {emax[0]:.3e} {emax[1]:.3e} {emax[2]:.3e}")
     return 1 if det else 0
 
 

@@ -34,7 +34,6 @@ static const double K_MAP[3][ROV_CTRL_NT] = {
 
 void rov_ctrl_default_params(rov_ctrl_params *par)
 {
-    int i;
     /* nominal parameters of shared/DESIGN.md section 3: derived, not from the paper */
     par->p1 = 3000.0;
     par->p2 = 807.0;
@@ -60,15 +59,16 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->width[1] = 0.05;
     par->width[2] = 0.1;
     par->obs_omega = 25.0;
-    for (i = 0; i < 3; ++i)
-        par->rho_obs[i] = 0.1;
+    par->rho_obs[0] = 0.15;
+    par->rho_obs[1] = 0.15;
+    par->rho_obs[2] = 0.1;
     par->h_obs_max = 1e-3;
 
     par->fdi_enabled = 1;
     par->reconfig_enabled = 1;
-    par->s_threshold[0] = 0.005;
-    par->s_threshold[1] = 0.005;
-    par->s_threshold[2] = 0.01;
+    par->s_threshold[0] = 4e-3;
+    par->s_threshold[1] = 4e-3;
+    par->s_threshold[2] = 4e-4;
     par->t_arm = 2.0;
     par->iso_window_min = 0.1;
     par->iso_window_max = 0.3;

@@ -94,6 +94,12 @@ int main(int argc, char **argv)
     double e_max[3] = {0, 0, 0}, e_max_sliding[3] = {0, 0, 0}, s_env[3] = {0, 0, 0};
     double T_abs_max = 0.0, T_out[4];
     double t_armed = -1.0, post_int = 0.0;
+    /* true lumped uncertainty d = z_v_dot(true) - z_v_dot(nominal model, same state and thrust):
+     * what the observer's disturbance term has to cover; its size and rate after arming back the
+     * detection threshold (controller_c/README.md) */
+    rov_plant_params pn;
+    double d_prev[3] = {0, 0, 0}, d_max[3] = {0, 0, 0}, ddot_max[3] = {0, 0, 0};
+    int have_d = 0;
 
     if (!plant || !ctrl)
         return 2;
@@ -181,6 +187,9 @@ int main(int argc, char **argv)
                      "T1_act,T2_act,T3_act,T4_act,d1,d2,d3,detected,thruster,estimate,conf\n");
     }
 
+    rov_plant_default_params(&pn);
+    pn.Vcx = cp.Vcx;
+    pn.Vcy = cp.Vcy;
     rov_plant_init(plant, &pp, 0.0);
     rov_ctrl_init(ctrl, &cp, 0.0, plant->z, zd);
     for (i = 0; i < 4; ++i)
@@ -215,6 +224,22 @@ int main(int argc, char **argv)
             if (t >= o.ft_time)
                 post_int += o.h * (hypot(err[0], err[1]) + err[2] * M_PI / 180.0);
             if (ctrl->armed && t_armed < 0.0) t_armed = t;
+            if (o.ft == 0 || t < o.ft_time) {
+                double Ta[4], dzt[6], dzn[6], d[3];
+                rov_plant_actual_thrust(plant, t, Ta);
+                rov_plant_derivatives(&pp, plant->z, Ta, dzt);
+                rov_plant_derivatives(&pn, plant->z, Ta, dzn);
+                for (i = 0; i < 3; ++i) {
+                    d[i] = dzt[3 + i] - dzn[3 + i];
+                    if (ctrl->armed) {
+                        if (fabs(d[i]) > d_max[i]) d_max[i] = fabs(d[i]);
+                        if (have_d && fabs(d[i] - d_prev[i]) / o.h > ddot_max[i])
+                            ddot_max[i] = fabs(d[i] - d_prev[i]) / o.h;
+                    }
+                    d_prev[i] = d[i];
+                }
+                have_d = ctrl->armed;
+            }
             if (ctrl->armed && (o.ft == 0 || t < o.ft_time))
                 for (i = 0; i < 3; ++i) {
                     if (fabs(ctrl->s[i]) > s_env[i]) s_env[i] = fabs(ctrl->s[i]);
@@ -245,12 +270,14 @@ int main(int argc, char **argv)
            "post_dphi_deg=%.3e late_dx=%.3e late_dy=%.3e late_dphi_deg=%.3e post_iae=%.4f "
            "t_detect=%.4f t_isolate=%.4f thruster=%d conf=%.4f estimate=%.1f "
            "Tmax_cmd=%.1f e1=%.3e e2=%.3e e3=%.3e es1=%.3e es2=%.3e es3=%.3e "
-           "s_env1=%.3e s_env2=%.3e s_env3=%.3e t_armed=%.3f\n",
+           "s_env1=%.3e s_env2=%.3e s_env3=%.3e t_armed=%.3f d1=%.3e d2=%.3e d3=%.3e "
+           "ddot1=%.3e ddot2=%.3e ddot3=%.3e\n",
            pre_err[0], pre_err[1], pre_err[2], post_err[0], post_err[1], post_err[2],
            late_err[0], late_err[1], late_err[2], post_int, ctrl->t_detect, ctrl->t_isolate,
            ctrl->fault_thruster, ctrl->isolation_confidence, ctrl->fault_estimate, T_abs_max,
            e_max[0], e_max[1], e_max[2], e_max_sliding[0], e_max_sliding[1], e_max_sliding[2],
-           s_env[0], s_env[1], s_env[2], t_armed);
+           s_env[0], s_env[1], s_env[2], t_armed, d_max[0], d_max[1], d_max[2], ddot_max[0],
+           ddot_max[1], ddot_max[2]);
     free(plant);
     free(ctrl);
     return 0;
