@@ -1,0 +1,172 @@
+/*
+ * ROVPlant glue: binds the plain-C plant (plant_c/rov_plant.h) to the shared FMI 2.0 layer.
+ * The only place where FMU variables (ROVPlant_vars, generated from variables.toml) meet the
+ * plant's own structs.  No fmi2 types here either: the layer does all of FMI.
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "ROVPlant_vars.h"
+#include "fmu_config.h"
+#include "fmu_layer.h"
+#include "rov_plant.h"
+
+static void params_of(const ROVPlant_vars *v, rov_plant_params *par) {
+    rov_plant_default_params(par); /* fields the FMU does not expose keep the plant's defaults */
+    par->p1 = v->p1;
+    par->p2 = v->p2;
+    par->p3 = v->p3;
+    par->p4 = v->p4;
+    par->p5 = v->p5;
+    par->p6 = v->p6;
+    par->p7 = v->p7;
+    par->p8 = v->p8;
+    par->p9 = v->p9;
+    par->Vcx = v->Vcx;
+    par->Vcy = v->Vcy;
+    par->d_a = v->d_a;
+    par->T_max = v->T_max;
+    par->z0[0] = v->x0;
+    par->z0[1] = v->y0;
+    par->z0[2] = v->phi0;
+    par->z0[3] = v->x_dot0;
+    par->z0[4] = v->y_dot0;
+    par->z0[5] = v->phi_dot0;
+    par->fault_thruster = v->fault_thruster;
+    par->fault_type = v->fault_type;
+    par->fault_time = v->fault_time;
+    par->fault_value = v->fault_value;
+    par->fault_tau = v->fault_tau;
+    par->h_max = v->h_max;
+}
+
+static int plant_check(const void *vars, char *msg, size_t msg_len) {
+    rov_plant_params par;
+    params_of((const ROVPlant_vars *)vars, &par);
+    return rov_plant_check_params(&par, msg, msg_len);
+}
+
+static int plant_init(fmu_ctx *ctx, void *model, const void *vars, double t0, char *msg, size_t msg_len) {
+    rov_plant_params par;
+    const ROVPlant_vars *v = (const ROVPlant_vars *)vars;
+    (void)msg, (void)msg_len;
+    params_of(v, &par);
+    rov_plant_init((rov_plant *)model, &par, t0);
+    /* the RK4 step is h_max, not the tolerance: results must not depend on the importer */
+    if (v->fault_type != ROV_FAULT_NONE && v->fault_thruster != 0)
+        fmu_log_event(ctx, "fault injection: thruster %d, type %d, at t = %g s, value %g N", v->fault_thruster,
+                      v->fault_type, v->fault_time, v->fault_value);
+    return 0;
+}
+
+static void plant_inputs(void *model, const void *vars) {
+    rov_plant *m = (rov_plant *)model;
+    const ROVPlant_vars *v = (const ROVPlant_vars *)vars;
+    m->T_cmd[0] = v->T1;
+    m->T_cmd[1] = v->T2;
+    m->T_cmd[2] = v->T3;
+    m->T_cmd[3] = v->T4;
+    m->par.Vcx = v->Vcx; /* tunable */
+    m->par.Vcy = v->Vcy;
+}
+
+static void plant_outputs(const void *model, void *vars, double t) {
+    const rov_plant *m = (const rov_plant *)model;
+    ROVPlant_vars *v = (ROVPlant_vars *)vars;
+    double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ];
+    rov_plant_actual_thrust(m, t, T);
+    rov_plant_derivatives(&m->par, m->z, T, dz);
+    v->x = m->z[0];
+    v->y = m->z[1];
+    v->phi = m->z[2];
+    v->x_dot = m->z[3];
+    v->y_dot = m->z[4];
+    v->phi_dot = m->z[5];
+    v->T1_actual = T[0];
+    v->T2_actual = T[1];
+    v->T3_actual = T[2];
+    v->T4_actual = T[3];
+    v->fault_active = m->par.fault_type != ROV_FAULT_NONE && m->par.fault_thruster != 0 &&
+                      (m->fault_latched || t > m->par.fault_time);
+    v->der_x = dz[0];
+    v->der_y = dz[1];
+    v->der_phi = dz[2];
+    v->der_x_dot = dz[3];
+    v->der_y_dot = dz[4];
+    v->der_phi_dot = dz[5];
+}
+
+static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg, size_t msg_len) {
+    rov_plant *m = (rov_plant *)model;
+    const int was_latched = m->fault_latched;
+    m->t = t; /* the importer's communication point (checked by the layer) is the time base */
+    if (rov_plant_step(m, h) != 0) {
+        snprintf(msg, msg_len,
+                 "the state became non-finite (z = [%g, %g, %g, %g, %g, %g]); state left at t = %.17g",
+                 m->z[0], m->z[1], m->z[2], m->z[3], m->z[4], m->z[5], t);
+        return -1;
+    }
+    if (!was_latched && m->fault_latched)
+        fmu_log_event(ctx, "fault of thruster %d (type %d) in effect from t = %.17g s, T_pre = %g N",
+                      m->par.fault_thruster, m->par.fault_type, m->par.fault_time, m->T_pre);
+    return 0;
+}
+
+/* ---- Model Exchange --------------------------------------------------------------------------- */
+
+static void plant_get_states(const void *model, double *x) {
+    const rov_plant *m = (const rov_plant *)model;
+    for (int i = 0; i < ROV_PLANT_NZ; i++) x[i] = m->z[i];
+}
+
+static void plant_set_states(void *model, const double *x) {
+    rov_plant *m = (rov_plant *)model;
+    for (int i = 0; i < ROV_PLANT_NZ; i++) m->z[i] = x[i];
+}
+
+static int plant_derivatives(const void *model, double t, double *dx, char *msg, size_t msg_len) {
+    static const char *const names[ROV_PLANT_NZ] = {"der(x)", "der(y)", "der(phi)",
+                                                    "der(x_dot)", "der(y_dot)", "der(phi_dot)"};
+    const rov_plant *m = (const rov_plant *)model;
+    double T[ROV_PLANT_NT];
+    rov_plant_actual_thrust(m, t, T);
+    rov_plant_derivatives(&m->par, m->z, T, dx);
+    for (int i = 0; i < ROV_PLANT_NZ; i++) {
+        if (!isfinite(dx[i])) {
+            snprintf(msg, msg_len, "%s = %g is not finite", names[i], dx[i]);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* The fault time is a time event: the importer stops there, we latch T_j(t_j^-) of eq. (12). */
+static int plant_event_update(fmu_ctx *ctx, void *model, double t, double *t_next) {
+    rov_plant *m = (rov_plant *)model;
+    const int configured = m->par.fault_type != ROV_FAULT_NONE && m->par.fault_thruster != 0;
+    const int was_latched = m->fault_latched;
+    rov_plant_update_fault(m, t);
+    if (!was_latched && m->fault_latched)
+        fmu_log_event(ctx, "fault of thruster %d (type %d) in effect at t = %.17g s, T_pre = %g N",
+                      m->par.fault_thruster, m->par.fault_type, t, m->T_pre);
+    if (configured && !m->fault_latched) {
+        *t_next = m->par.fault_time;
+        return 1;
+    }
+    return 0;
+}
+
+const fmu_model FMU_MODEL_SYMBOL = {
+    &ROVPlant_desc,
+    sizeof(rov_plant),
+    plant_check,
+    plant_init,
+    plant_inputs,
+    plant_outputs,
+    plant_do_step,
+    plant_get_states,
+    plant_set_states,
+    NULL, /* nominals: 1 for every state (metres, radians and their rates are all O(1)) */
+    plant_derivatives,
+    plant_event_update,
+};
