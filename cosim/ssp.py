@@ -41,6 +41,7 @@ NS = {
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
+PARAMETER_SET = "initialValues"
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
 
@@ -82,8 +83,12 @@ def _interface(fmu: Path) -> dict[str, _Var]:
 
 
 def write_ssp(spec: SystemSpec, path: str | Path, observed: dict[str, list[str]] | None = None,
-              name: str = "rov_system", external_ssv: bool = False) -> Path:
-    """Write ``spec`` as an SSP 1.0 archive; the FMUs are copied into ``resources/``."""
+              name: str = "rov_system", external_ssv: bool = False, parameter_set: str = PARAMETER_SET) -> Path:
+    """Write ``spec`` as an SSP 1.0 archive; the FMUs are copied into ``resources/``.
+
+    Every component's bindings carry the same ``ssv:ParameterSet`` name: libcosim and ecos group
+    parameter sets by name across components and apply one of them (ecos: the one named at init).
+    """
     path = Path(path)
     observed = OBSERVED if observed is None else observed
     ifaces = {c.name: _interface(c.source) for c in spec.components}
@@ -115,7 +120,7 @@ def write_ssp(spec: SystemSpec, path: str | Path, observed: dict[str, list[str]]
             ET.SubElement(cn, _q("ssc", v.kind))
         if comp.parameters:
             bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
-            pset = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": f"{comp.name}_parameters"})
+            pset = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": parameter_set})
             params = ET.SubElement(pset, _q("ssv", "Parameters"))
             for pname, value in comp.parameters.items():
                 if pname not in iface:
