@@ -13,6 +13,7 @@ import ctypes
 import logging
 import math
 import os
+import shutil
 import subprocess
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -211,44 +212,64 @@ def check_schedule_on_grid(sc: Scenario, comm_step: float) -> None:
         assert abs(k * comm_step - t_k) < 1e-9, f"input change at {t_k} off the {comm_step} grid"
 
 
-def run_fmu_cs(sc: Scenario, comm_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Co-Simulation through fmpy's FMU2Slave: inputs set at t_k, then doStep(t_k, h)."""
+@dataclass(frozen=True)
+class ExtractedFmu:
+    """A private snapshot of build/ROVPlant.fmu (others may rebuild build/ while tests run)."""
+    unzipdir: Path
+    model_description: object
+
+
+def extract_fmu(tmpdir: Path) -> ExtractedFmu:
     from fmpy import extract, read_model_description
+
+    if not FMU_PATH.exists():
+        pytest.fail(f"{FMU_PATH} missing: build it with `.venv/bin/python fmus/build.py --out build`")
+    snapshot = tmpdir / FMU_PATH.name
+    shutil.copyfile(FMU_PATH, snapshot)
+    unzipdir = Path(extract(str(snapshot), unzipdir=str(tmpdir / "unzipped")))
+    return ExtractedFmu(unzipdir=unzipdir, model_description=read_model_description(str(snapshot)))
+
+
+def fmu_cs_runner(fmu_files: ExtractedFmu) -> PlantRun:
+    """Co-Simulation through fmpy's FMU2Slave: inputs set at t_k, then doStep(t_k, h)."""
     from fmpy.fmi2 import FMU2Slave
 
-    check_schedule_on_grid(sc, comm_step)
-    md = read_model_description(str(FMU_PATH))
+    md = fmu_files.model_description
     variables = {v.name: v for v in md.modelVariables}
-    unzipdir = extract(str(FMU_PATH))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="plant")
-    times = communication_times(sc, comm_step)
-    states = np.empty((len(times), 6))
-    thrusts = np.empty((len(times), 4))
     vr_in = [variables[n].valueReference for n in THRUST_INPUTS]
     vr_out = [variables[n].valueReference for n in STATE_NAMES + THRUST_OUTPUTS]
-    try:
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        for name, value in sc.fmu_start_values().items():
-            var = variables[name]
-            if var.type == "Integer":
-                fmu.setInteger([var.valueReference], [int(value)])
-            else:
-                fmu.setReal([var.valueReference], [float(value)])
-        fmu.exitInitializationMode()
-        for k, t in enumerate(times):
-            out = fmu.getReal(vr_out)
-            states[k] = out[:6]
-            thrusts[k] = out[6:]
-            if k + 1 < len(times):
-                fmu.setReal(vr_in, list(sc.command_at(t)))
-                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=comm_step)
-        fmu.terminate()
-    finally:
-        fmu.freeInstance()
-    return times, states, thrusts
+
+    def run(sc: Scenario, comm_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        check_schedule_on_grid(sc, comm_step)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(fmu_files.unzipdir),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="plant")
+        times = communication_times(sc, comm_step)
+        states = np.empty((len(times), 6))
+        thrusts = np.empty((len(times), 4))
+        try:
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            for name, value in sc.fmu_start_values().items():
+                var = variables[name]
+                if var.type == "Integer":
+                    fmu.setInteger([var.valueReference], [int(value)])
+                else:
+                    fmu.setReal([var.valueReference], [float(value)])
+            fmu.exitInitializationMode()
+            for k, t in enumerate(times):
+                out = fmu.getReal(vr_out)
+                states[k] = out[:6]
+                thrusts[k] = out[6:]
+                if k + 1 < len(times):
+                    fmu.setReal(vr_in, list(sc.command_at(t)))
+                    fmu.doStep(currentCommunicationPoint=t, communicationStepSize=comm_step)
+            fmu.terminate()
+        finally:
+            fmu.freeInstance()
+        return times, states, thrusts
+
+    return run
 
 
 class _Params(ctypes.Structure):
@@ -313,13 +334,19 @@ def c_core_runner(tmpdir: Path) -> PlantRun:
 
 
 @pytest.fixture(scope="module")
-def plant_cs(tmp_path_factory: pytest.TempPathFactory) -> PlantRun:
+def plant_fmu(tmp_path_factory: pytest.TempPathFactory) -> ExtractedFmu:
+    return extract_fmu(tmp_path_factory.mktemp("rovplant_fmu"))
+
+
+@pytest.fixture(scope="module")
+def plant_cs(request: pytest.FixtureRequest,
+             tmp_path_factory: pytest.TempPathFactory) -> PlantRun:
     backend = os.environ.get("PLANT_BACKEND", "fmu")
     if backend == "c-core":
         return c_core_runner(tmp_path_factory.mktemp("plant_core"))
-    if not FMU_PATH.exists():
-        pytest.fail(f"{FMU_PATH} missing: build it with `.venv/bin/python fmus/build.py --out build`")
-    return run_fmu_cs
+    if backend != "fmu":
+        raise ValueError(f"PLANT_BACKEND = {backend!r}: expected 'fmu' or 'c-core'")
+    return fmu_cs_runner(request.getfixturevalue("plant_fmu"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -426,21 +453,17 @@ def _fmpy_input(sc: Scenario) -> np.ndarray:
 
 
 @pytest.mark.parametrize("case", ["abrupt_stuck", "incipient"])
-def test_model_exchange_cvode_agrees_with_co_simulation(case: str,
+def test_model_exchange_cvode_agrees_with_co_simulation(plant_fmu: ExtractedFmu, case: str,
                                                         record_property: Callable[[str, object],
                                                                                   None]) -> None:
-    if os.environ.get("PLANT_BACKEND", "fmu") != "fmu":
-        pytest.skip("Model Exchange needs the FMU")
     from fmpy import simulate_fmu
 
-    if not FMU_PATH.exists():
-        pytest.fail(f"{FMU_PATH} missing: build it with `.venv/bin/python fmus/build.py --out build`")
     sc = open_loop_scenario(FAULT_CASES[case], 1.0)
-    me = simulate_fmu(str(FMU_PATH), fmi_type="ModelExchange", solver="CVode",
+    me = simulate_fmu(str(plant_fmu.unzipdir), fmi_type="ModelExchange", solver="CVode",
                       relative_tolerance=1e-10, start_time=0.0, stop_time=sc.t_end,
                       output_interval=0.1, start_values=sc.fmu_start_values(),
                       input=_fmpy_input(sc), output=list(STATE_NAMES))
-    times, cs, _ = run_fmu_cs(sc, 0.1)
+    times, cs, _ = fmu_cs_runner(plant_fmu)(sc, 0.1)
     # fmpy records extra rows at events; compare on the communication grid
     me_t = me["time"]
     idx = [int(np.flatnonzero(np.isclose(me_t, t, rtol=0, atol=1e-9))[-1]) for t in times]
