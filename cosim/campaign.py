@@ -331,3 +331,27 @@ def draw_run(spec: CampaignSpec, index: int) -> RunDraw:
     value = 0.0 if kind == "dead" else (magnitude if positive else -magnitude)
     return RunDraw(index, kind, thruster, FAULT_KINDS[kind], ftime, value,
                    tau if kind == "incipient" else 1.0, speed, direction, params)
+
+
+def _register_cli() -> None:
+    """``rov-cosim campaign`` (cosim.cli imports this module for its subcommands)."""
+    import sys
+    cli = sys.modules.get("cosim.cli")
+    if cli is None:  # a worker process or a library user: no CLI to register with
+        return
+
+    @cli.command("campaign", help="run a Monte Carlo fault campaign and write FDI statistics",
+                 description="Run a Monte Carlo fault campaign (TOML file with a seed) over "
+                             "ROVPlant.fmu + ROVController.fmu; append one row per run to "
+                             "DIR/runs.jsonl and write summary.json, summary.md and plots.")
+    def _configure(p: Any) -> Any:
+        import argparse
+
+        from . import campaign_cli
+        p.epilog = campaign_cli.EPILOG
+        p.formatter_class = argparse.RawDescriptionHelpFormatter
+        campaign_cli.add_arguments(p)
+        return campaign_cli.command
+
+
+_register_cli()

@@ -237,6 +237,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="continue the campaign in DIR, skipping the runs already recorded")
     p.add_argument("--runs", metavar="N", type=int, default=None,
                    help="override the number of runs in the file (same draws for the runs they share)")
+    p.add_argument("--plant", metavar="FMU", type=Path, default=None,
+                   help="plant FMU (default: simulation.plant of the file, else build/ROVPlant.fmu)")
+    p.add_argument("--controller", metavar="FMU", type=Path, default=None,
+                   help="controller FMU (default: simulation.controller, else build/ROVController.fmu)")
     p.add_argument("--backend", choices=["auto", "compiled", "python"], default="auto",
                    help="stepping loop: the compiled one when it builds (auto), or Python")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -266,7 +270,8 @@ def command(args: argparse.Namespace) -> int:
             raise CampaignError(f"--workers must be >= 1, got {args.workers}")
         summary = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                                resume=args.resume, backend=args.backend,
-                               progress=not args.no_progress, plots=not args.no_plots)
+                               progress=not (args.no_progress or getattr(args, "quiet", False)),
+                               plots=not args.no_plots, plant=args.plant, controller=args.controller)
     except CampaignError as exc:
         print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
         return 2

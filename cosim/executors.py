@@ -143,7 +143,7 @@ class DaskExecutor(Executor):
 
     name = "dask"
 
-    def __init__(self, address: Any) -> None:
+    def __init__(self, address: Any, timeout: float = 30.0) -> None:
         try:
             import distributed
         except ImportError as exc:
@@ -152,7 +152,7 @@ class DaskExecutor(Executor):
         self._distributed = distributed
         self._own_client = not isinstance(address, distributed.Client)
         try:
-            self.client = distributed.Client(address, timeout=30) if self._own_client else address
+            self.client = distributed.Client(address, timeout=timeout) if self._own_client else address
         except (OSError, TimeoutError, ValueError) as exc:
             raise ExecutorError(f"cannot connect to the Dask scheduler at {address!r}: {exc}") from None
         info = self.client.scheduler_info()
