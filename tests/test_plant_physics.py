@@ -452,7 +452,7 @@ def _fmpy_input(sc: Scenario) -> np.ndarray:
     return np.array(rows, dtype=[("time", np.float64)] + [(n, np.float64) for n in THRUST_INPUTS])
 
 
-@pytest.mark.parametrize("case", ["abrupt_stuck", "incipient"])
+@pytest.mark.parametrize("case", list(FAULT_CASES))
 def test_model_exchange_cvode_agrees_with_co_simulation(plant_fmu: ExtractedFmu, case: str,
                                                         record_property: Callable[[str, object],
                                                                                   None]) -> None:
@@ -469,6 +469,11 @@ def test_model_exchange_cvode_agrees_with_co_simulation(plant_fmu: ExtractedFmu,
     idx = [int(np.flatnonzero(np.isclose(me_t, t, rtol=0, atol=1e-9))[-1]) for t in times]
     me_states = np.column_stack([me[n][idx] for n in STATE_NAMES])
     worst = float(np.abs(me_states - cs).max())
+    ref, _ = reference_solution(sc, times)
+    me_vs_ref = float(np.abs(me_states - ref).max())
     record_property("cs_me_difference", worst)
-    log.info("CS vs ME (CVode rtol 1e-10) %s: %.3g", case, worst)
+    record_property("me_vs_reference", me_vs_ref)
+    log.info("CS vs ME (CVode rtol 1e-10) %s: %.3g; ME vs reference %.3g", case, worst, me_vs_ref)
     assert worst <= 1e-5, f"Model Exchange differs from Co-Simulation by {worst:.3g}"
+    # ME on its own: the time event and the input events are honoured, not smeared by CVODE
+    assert me_vs_ref <= STATE_TOL, f"Model Exchange off the reference by {me_vs_ref:.3g}"
