@@ -110,7 +110,7 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
     }
     for (i = 0; i < sizeof positive / sizeof positive[0]; ++i) {
         if (!(positive[i].value > 0.0)) {
-            snprintf(msg, msg_len, "%s = %.17g must be > 0", positive[i].name, positive[i].value);
+            snprintf(msg, msg_len, "%s = %.15g must be > 0", positive[i].name, positive[i].value);
             return -1;
         }
     }
@@ -127,13 +127,13 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
     }
     /* theta_j > 0 is part of eq. (12). */
     if (par->fault_type == ROV_FAULT_INCIPIENT && !(par->fault_tau > 0.0)) {
-        snprintf(msg, msg_len, "fault_tau = %.17g must be > 0 for fault_type = 2 (eq. 12)",
+        snprintf(msg, msg_len, "fault_tau = %.15g must be > 0 for fault_type = 2 (eq. 12)",
                  par->fault_tau);
         return -1;
     }
     /* |T-bar| <= T_max in eq. (11)/(12): a fault cannot exceed what the thruster can deliver. */
     if (fault_configured(par) && fabs(par->fault_value) > par->T_max) {
-        snprintf(msg, msg_len, "fault_value = %.17g must satisfy |fault_value| <= T_max = %.17g",
+        snprintf(msg, msg_len, "fault_value = %.15g must satisfy |fault_value| <= T_max = %.15g",
                  par->fault_value, par->T_max);
         return -1;
     }
