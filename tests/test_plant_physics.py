@@ -223,7 +223,8 @@ def extract_fmu(tmpdir: Path) -> ExtractedFmu:
     from fmpy import extract, read_model_description
 
     if not FMU_PATH.exists():
-        pytest.fail(f"{FMU_PATH} missing: build it with `.venv/bin/python fmus/build.py --out build`")
+        pytest.fail(f"{FMU_PATH} missing: build it with "
+                    "`.venv/bin/python fmus/build.py --out build`")
     snapshot = tmpdir / FMU_PATH.name
     shutil.copyfile(FMU_PATH, snapshot)
     unzipdir = Path(extract(str(snapshot), unzipdir=str(tmpdir / "unzipped")))

@@ -236,7 +236,8 @@ static void test_thruster_map(void)
         n0 = hypot(dz0[3], dz0[4]);
         n1 = hypot(dz[3], dz[4]);
         CHECK_CLOSE(n1, n0, 1e-15, "force magnitude invariant under heading");
-        CHECK_CLOSE(atan2(dz[4], dz[3]) - atan2(dz0[4], dz0[3]), 2.3, 1e-12, "force turns with phi");
+        CHECK_CLOSE(atan2(dz[4], dz[3]) - atan2(dz0[4], dz0[3]), 2.3, 1e-12,
+                    "force turns with phi");
     }
 }
 
