@@ -327,6 +327,7 @@ def c_core_runner(tmpdir: Path) -> PlantRun:
             thrusts[k] = list(T_act)
             if k + 1 < len(times):
                 m.T_cmd[:] = list(sc.command_at(t))
+                m.t = t  # the communication point is the time base, as in the FMU
                 if lib.rov_plant_step(ctypes.byref(m), comm_step) != 0:
                     raise RuntimeError(f"rov_plant_step failed at t = {t}")
         return times, states, thrusts
