@@ -346,7 +346,8 @@ def documentation(spec: ModelSpec) -> str:
             if v.min is not None or v.max is not None:
                 rng = f"[{_fmt(v.min) if v.min is not None else '-inf'}, {_fmt(v.max) if v.max is not None else 'inf'}]"
             parts.append(
-                f"<tr><td><code>{e(v.name)}</code></td><td>{v.vr}</td><td>{v.type}</td><td>{v.variability}</td>"
+                f'<tr id="var-{e(v.name)}"><td><code>{e(v.name)}</code></td>'
+                f"<td>{v.vr}</td><td>{v.type}</td><td>{v.variability}</td>"
                 f"<td>{e(_fmt(v.start)) if v.start is not None else ''}</td><td>{e(v.unit or '')}</td>"
                 f"<td>{e(rng)}</td><td>{e(v.description)}</td></tr>")
         parts.append("</table>")

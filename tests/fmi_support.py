@@ -1,0 +1,163 @@
+"""Test support for the FMI-level tests (tests/test_fmi_*.py): load an FMU through fmpy with a
+logger that records every message, and small helpers to drive it by variable name."""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "build"
+DECLARED_CATEGORIES = {"logEvents", "logStatusWarning", "logStatusError", "logStatusFatal", "logAll"}
+FMI_ERROR = 3
+
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+_libc.free.argtypes = [ctypes.c_void_p]
+
+
+def fmu_path(model: str) -> Path:
+    """build/<model>.fmu as made by bootstrap (`fmus/build.py --out build`)."""
+    p = BUILD / f"{model}.fmu"
+    if not p.exists():
+        raise FileNotFoundError(f"{p} missing: build it with `.venv/bin/python fmus/build.py --out build`")
+    return p
+
+
+def extract(fmu: Path, dest: Path) -> Path:
+    if dest.exists():
+        shutil.rmtree(dest)
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(dest)
+    return dest
+
+
+@dataclass
+class LogRecord:
+    status: int
+    category: str
+    message: str
+    instance: str
+
+
+@dataclass
+class LogCapture:
+    """fmi2CallbackFunctions whose logger appends to `records` (fmpy's C proxy formats varargs)."""
+    records: list[LogRecord] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        def logger(env: Any, instance: bytes | None, status: int, category: bytes | None, message: bytes | None) -> None:
+            self.records.append(LogRecord(status, (category or b"").decode(), (message or b"").decode(),
+                                          (instance or b"").decode()))
+
+        # kept as attributes: ctypes callbacks must outlive every call into the FMU
+        self._logger = fmi2CallbackLoggerTYPE(logger)
+        self._alloc = fmi2CallbackAllocateMemoryTYPE(lambda n, size: _libc.calloc(n, size))
+        self._free = fmi2CallbackFreeMemoryTYPE(lambda p: _libc.free(p))
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = self._logger
+        self.callbacks.allocateMemory = self._alloc
+        self.callbacks.freeMemory = self._free
+        addLoggerProxy(ctypes.byref(self.callbacks))
+
+    def errors(self) -> list[str]:
+        return [r.message for r in self.records if r.status >= FMI_ERROR]
+
+    def text(self) -> str:
+        return "\n".join(f"[{r.status}/{r.category}] {r.message}" for r in self.records)
+
+    def clear(self) -> None:
+        self.records.clear()
+
+
+class Instance:
+    """One FMU instance driven by variable names, with every log message captured."""
+
+    def __init__(self, unzipdir: Path, kind: str = "cs", name: str = "inst", logging_on: bool = True,
+                 guid: str | None = None) -> None:
+        self.md = read_model_description(str(unzipdir))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log = LogCapture()
+        cls = FMU2Slave if kind == "cs" else FMU2Model
+        ident = (self.md.coSimulation if kind == "cs" else self.md.modelExchange).modelIdentifier
+        self.fmu = cls(guid=guid or self.md.guid, unzipDirectory=str(unzipdir), modelIdentifier=ident,
+                       instanceName=name)
+        self.fmu.instantiate(callbacks=self.log.callbacks, loggingOn=logging_on)
+        self.freed = False
+
+    # -- values by name ------------------------------------------------------------------------
+    def vr(self, name: str) -> int:
+        return self.vars[name].valueReference
+
+    def set(self, **values: float | int | bool) -> None:
+        for name, value in values.items():
+            t = self.vars[name].type
+            if t == "Real":
+                self.fmu.setReal([self.vr(name)], [float(value)])
+            elif t == "Integer":
+                self.fmu.setInteger([self.vr(name)], [int(value)])
+            else:
+                self.fmu.setBoolean([self.vr(name)], [bool(value)])
+
+    def get(self, *names: str) -> list[float | int | bool]:
+        out: list[float | int | bool] = []
+        for name in names:
+            t = self.vars[name].type
+            if t == "Real":
+                out += self.fmu.getReal([self.vr(name)])
+            elif t == "Integer":
+                out += self.fmu.getInteger([self.vr(name)])
+            else:
+                out += [bool(b) for b in self.fmu.getBoolean([self.vr(name)])]
+        return out
+
+    def get1(self, name: str) -> float | int | bool:
+        return self.get(name)[0]
+
+    # -- life cycle ----------------------------------------------------------------------------
+    def init(self, start_time: float = 0.0, stop_time: float | None = None, **params: float | int) -> None:
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self.fmu.enterInitializationMode()
+        self.set(**params)
+        self.fmu.exitInitializationMode()
+
+    def free(self) -> None:
+        if not self.freed:
+            self.fmu.freeInstance()
+            self.freed = True
+
+
+def expect_error(log: LogCapture, fn, *args: Any, contains: str | None = None) -> str:
+    """Call fn, require fmi2Error (fmpy raises) and a logged error; return the error text."""
+    log.clear()
+    try:
+        fn(*args)
+    except FMICallException as e:
+        assert e.status == FMI_ERROR, f"{e.function} returned {e.status}, expected fmi2Error"
+    else:
+        raise AssertionError(f"{getattr(fn, '__name__', fn)}{args} succeeded; expected fmi2Error")
+    errs = log.errors()
+    assert errs, f"fmi2Error without a log message; log was:\n{log.text()}"
+    text = "\n".join(errs)
+    if contains is not None:
+        assert contains in text, f"expected {contains!r} in the error message, got:\n{text}"
+    return text
+
+
+def compile_c(src: Path, exe: Path, *flags: str) -> None:
+    res = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", str(src), "-o", str(exe),
+                          *flags], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise AssertionError(f"compiling {src.name} failed:\n{res.stderr}")
