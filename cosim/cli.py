@@ -34,7 +34,7 @@ from .errors import CosimError, FMUError, ScenarioError
 __all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
 
 PROG = "rov-cosim"
-PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign", "cosim.benchmark")
+PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign_cli", "cosim.campaign", "cosim.benchmark")
 EXIT_OK, EXIT_STOPPED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 Runner = Callable[[argparse.Namespace], int]

@@ -264,7 +264,7 @@ class FMUComponent(Component):
         else:
             raise FMUError(self.name, "set", detail=f"{name}: type {v.kind} not supported")
         if st > 1:
-            raise FMUError(self.name, f"fmi2Set{v.kind}({name}={value!r})", st, self.time)
+            raise self.fail(f"fmi2Set{v.kind}({name}={value!r})", st)
 
     def get_value(self, name: str) -> float | int | bool:
         v = self.variable(name)

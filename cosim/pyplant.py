@@ -26,7 +26,7 @@ _PARAMS: dict[str, float | int] = {**NOMINAL, "Vcx": 0.1, "Vcy": 0.1, "d_a": 0.9
                                    "fault_tau": 1.0}
 _INTS = {"fault_thruster", "fault_type"}
 _STATE = ("x", "y", "phi", "x_dot", "y_dot", "phi_dot")
-_OUTPUTS = _STATE + ("T1_actual", "T2_actual", "T3_actual", "T4_actual")
+_OUTPUTS = _STATE + ("T1_actual", "T2_actual", "T3_actual", "T4_actual", "fault_active")
 _INPUTS = ("T1", "T2", "T3", "T4")
 _A = math.pi / 4
 
@@ -53,6 +53,8 @@ class PythonPlant(Component):
         return name in _INPUTS or name in _OUTPUTS or name in self.par
 
     def kind(self, name: str) -> Kind:
+        if name == "fault_active":
+            return "Boolean"
         return "Integer" if name in _INTS else "Real"
 
     def causality(self, name: str) -> str:
@@ -96,6 +98,9 @@ class PythonPlant(Component):
             return self.T[_INPUTS.index(name)]
         if name in _STATE:
             return self.z[_STATE.index(name)]
+        if name == "fault_active":
+            j, ftype, tf = int(self.par["fault_thruster"]), int(self.par["fault_type"]), float(self.par["fault_time"])
+            return int(1 <= j <= 4 and ftype in (1, 2) and self.t >= tf - 1e-9 * max(1.0, abs(tf)))
         if name in _OUTPUTS:
             return self.actual(self.t)[int(name[1]) - 1]
         return self.par[name]
