@@ -184,19 +184,30 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
         log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
         bar = tqdm(total=len(todo), unit="run", desc=spec.name, disable=not progress,
                    dynamic_ncols=True)
-        alarms = detections = 0
+        counts = {"detected": 0, "false_alarms": 0}
+
+        def record(row: dict[str, Any]) -> None:
+            results.append(row)
+            done[int(row["index"])] = row
+            counts["detected"] += bool(row.get("detected"))
+            counts["false_alarms"] += bool(row.get("false_alarm"))
+            bar.set_postfix(counts, refresh=False)
+            bar.update(1)
+
         try:
-            with results, executor:
-                for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
-                    results.append(row)
-                    done[int(row["index"])] = row
-                    detections += bool(row.get("detected"))
-                    alarms += bool(row.get("false_alarm"))
-                    bar.set_postfix(detected=detections, false_alarms=alarms, refresh=False)
-                    bar.update(1)
-        except KeyboardInterrupt as exc:
+            with results:
+                try:
+                    for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
+                        record(row)
+                except KeyboardInterrupt as exc:
+                    interrupted = exc
+                    log.warning("interrupted: finishing the runs already running (Ctrl-C again to drop them)")
+                    for row in executor.drain():
+                        record(row)
+        except KeyboardInterrupt as exc:  # the second Ctrl-C
             interrupted = exc
         finally:
+            executor.close()
             bar.close()
     rows = [r for i, r in done.items() if i < spec.runs]
     summary = write_summary(out, rows, spec, plots=plots)

@@ -162,6 +162,8 @@ def run_one(task: RunTask) -> dict[str, Any]:
     wall0 = time.perf_counter()
     try:
         draw, result = simulate(task)
+        if result.interrupted:  # not a result: the run must be done again on --resume
+            raise KeyboardInterrupt
         row = reduce_run(task.spec, draw, result)
     except Exception as exc:  # a run that cannot even start must not end the campaign
         log.error("run %d failed: %s", task.index, exc)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -60,6 +61,11 @@ class Executor(ABC):
     def close(self) -> None:
         """Cancels what has not started and releases the workers."""
 
+    def drain(self) -> Iterator[Any]:
+        """After an interrupted :meth:`map_unordered`: cancels the tasks that have not started and
+        yields the results of those already running as they finish (failed ones are skipped)."""
+        return iter(())
+
     def __enter__(self) -> "Executor":
         return self
 
@@ -92,12 +98,22 @@ def _bounded(submit: Callable[[T], Any], items: Iterable[T], in_flight: int,
             yield result(fut)
 
 
+def _worker_init(initializer: Callable[[], None] | None) -> None:
+    # Ctrl-C in a terminal reaches the whole process group: only the parent handles it (it stops
+    # submitting, lets the running tasks finish and keeps their results); a worker that got it
+    # would die mid-task and break the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer()
+
+
 class LocalExecutor(Executor):
     """A process pool on this machine.
 
     Worker processes are started with ``spawn`` (no inherited threads, locks or loaded FMU
     libraries from the parent) and live as long as the executor, so each pays its start-up
-    (importing numpy and fmpy, building the compiled loop once) only once.
+    (importing numpy and fmpy, building the compiled loop once) only once.  Workers ignore SIGINT:
+    Ctrl-C is the parent's to handle (see :meth:`drain`).
     """
 
     name = "local process pool"
@@ -108,7 +124,7 @@ class LocalExecutor(Executor):
         self.workers = workers or default_workers()
         self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                          mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=initializer)
+                                         initializer=_worker_init, initargs=(initializer,))
         self._futures: set[Future] = set()
 
     def map_unordered(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
@@ -123,6 +139,13 @@ class LocalExecutor(Executor):
             return done, rest
 
         return _bounded(submit, items, 2 * self.workers, wait_any, lambda f: f.result())
+
+    def drain(self) -> Iterator[Any]:
+        running = {f for f in self._futures if not f.cancel()}
+        self._futures.clear()
+        for fut in wait(running).done:
+            if not fut.cancelled() and fut.exception() is None:
+                yield fut.result()
 
     def warm_up(self) -> None:
         """Starts every worker process now (for timing the work alone)."""
