@@ -56,15 +56,21 @@ def plot_delays(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         data = [[r[key] for r in rows if r.get(key) is not None and r["fault_kind"] == k] for k in kinds]
         allv = [v for d in data for v in d]
         if allv:
-            bins = np.linspace(0.0, max(allv) * 1.02 + 1e-9, 30)
+            # Delays span milliseconds (abrupt faults) to tens of seconds (slow incipient ones):
+            # logarithmic bins; a delay below the first edge is counted in the first bin.
+            lo = max(min(v for v in allv if v > 0) if any(v > 0 for v in allv) else 1e-3, 1e-4)
+            hi = max(max(allv), lo * 10)
+            bins = np.logspace(np.log10(lo) - 0.05, np.log10(hi) + 0.05, 31)
+            data = [np.clip(d, bins[0], None) for d in data]
             ax.hist(data, bins=bins, stacked=True, label=kinds,
                     color=[_KIND_STYLE.get(k, ("k", "o"))[0] for k in kinds])
+            ax.set_xscale("log")
             med = float(np.median(allv))
             ax.axvline(med, color="k", ls="--", lw=1, label=f"median {med:.2f} s")
             ax.legend(fontsize=8)
         else:
             ax.text(0.5, 0.5, "no events", ha="center", va="center", transform=ax.transAxes)
-        ax.set_xlabel(f"{title} after the fault [s]")
+        ax.set_xlabel(f"{title} after the fault [s] (log scale)")
         ax.set_ylabel("runs")
         ax.set_title(title)
     fig.tight_layout()

@@ -132,12 +132,12 @@ def summary_markdown(s: dict[str, Any], title: str = "Campaign summary") -> str:
     w, y = s["worst_position_deviation_m"], s["worst_yaw_deviation_deg"]
     wf = s["worst_position_deviation_fault_free_m"]
     if w["value"] is not None:
-        lines.append(f"| worst position deviation | {w['value']:.3f} m (run {w['run']}, "
+        lines.append(f"| worst position deviation | {w['value']:.3g} m (run {w['run']}, "
                      f"{w['fault_kind']} T{w['fault_thruster'] or '-'}) |")
     if y["value"] is not None:
-        lines.append(f"| worst yaw deviation | {y['value']:.2f} deg (run {y['run']}) |")
+        lines.append(f"| worst yaw deviation | {y['value']:.3g} deg (run {y['run']}) |")
     if wf["value"] is not None:
-        lines.append(f"| worst position deviation, fault-free | {wf['value']:.3f} m (run {wf['run']}) |")
+        lines.append(f"| worst position deviation, fault-free | {wf['value']:.3g} m (run {wf['run']}) |")
     lines += ["", "Isolation confusion matrix (rows: true faulty thruster, columns: isolated):", "",
               "| true \\ isolated | " + " | ".join(LABELS) + " |",
               "|---|" + "---|" * len(LABELS)]
