@@ -10,6 +10,7 @@
 #   --merge      afterwards minimise stored + new inputs into hardening/corpus/<Model>/
 #   --parallel   fuzz the FMUs at the same time (one core each)
 #   --work DIR   build and scratch directory (default /tmp/hardening-fuzz)
+#   --cflags F   extra harness flags, e.g. "-DFUZZ_BOUNDED_STEPS=1" (see the knobs in fuzz_fmu.c)
 #   FMU...       default: build/ROVPlant.fmu build/ROVController.fmu (those that exist)
 #
 # Exit status non-zero if a build fails or the fuzzer finds a crash or a broken contract; the
@@ -20,7 +21,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 py="$root/.venv/bin/python"
 [ -x "$py" ] || py=python3
 
-mode=time time_s=60 runs=0 merge=0 parallel=0 work=/tmp/hardening-fuzz
+mode=time time_s=60 runs=0 merge=0 parallel=0 work=/tmp/hardening-fuzz cflags=${FUZZ_CFLAGS:-}
 fmus=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -30,7 +31,8 @@ while [ $# -gt 0 ]; do
     --merge) merge=1; shift ;;
     --parallel) parallel=1; shift ;;
     --work) work=$2; shift 2 ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    --cflags) cflags=$2; shift 2 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) fmus+=("$1"); shift ;;
   esac
@@ -65,7 +67,7 @@ build_one() {
   done < <("$py" "$root/hardening/fmu_info.py" "$fmu" --unpack "$tmp" --print sources)
   rm -rf "$tmp"
   [ "$i" -gt 0 ] || { echo "fuzz.sh: $fmu lists no SourceFiles" >&2; return 1; }
-  clang -std=c99 -g -O1 $san -fsanitize=fuzzer -Wall -Wextra -Werror \
+  clang -std=c99 -g -O1 $san -fsanitize=fuzzer -Wall -Wextra -Werror $cflags \
     -I "$dir.fmu" -I "$fmi_headers" "$root/hardening/fuzz_fmu.c" "$dir"/objs/*.o -lm -o "$dir/fuzz_$model"
   echo "$model"
 }

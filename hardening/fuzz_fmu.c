@@ -97,6 +97,13 @@
 #define CHECK_RESET 1 /* fmi2Reset gives the values of a fresh instance */
 #endif
 
+/* Known-hang guard (findings file, H1): keeps step sizes <= 100 s and never sets a nonzero Real
+ * below 1e-9 in magnitude, so that an FMU that sub-steps h/h_max times without bound does not
+ * stall the whole campaign.  Off by default: the strict harness reports such a hang as a timeout. */
+#ifndef FUZZ_BOUNDED_STEPS
+#define FUZZ_BOUNDED_STEPS 0
+#endif
+
 #define NSLOT 2     /* instances alive at once */
 #define NSTATE 3    /* FMU states per instance */
 #define MAX_OPS 200 /* per input, keeps executions fast */
@@ -108,6 +115,25 @@
         fprintf(stderr, "fuzz_fmu (" FMU_MODEL_NAME "): contract broken: " __VA_ARGS__);           \
         fputc('\n', stderr);                                                                       \
         abort();                                                                                   \
+    } while (0)
+
+/* FUZZ_TRACE=1 in the environment prints every call: turns a saved input into a readable
+ * reproducer (the harness's only global besides the allocation counter below). */
+static int g_trace;
+
+int LLVMFuzzerInitialize(int *argc, char ***argv);
+int LLVMFuzzerInitialize(int *argc, char ***argv)
+{
+    (void)argc;
+    (void)argv;
+    g_trace = getenv("FUZZ_TRACE") != NULL;
+    return 0;
+}
+
+#define TRACE(...)                                                                                 \
+    do {                                                                                           \
+        if (g_trace)                                                                               \
+            fprintf(stderr, "trace: " __VA_ARGS__);                                                \
     } while (0)
 
 /* ---- input reader ------------------------------------------------------------------------- */
@@ -139,8 +165,18 @@ static uint32_t rd_u32(reader *r)
     return v;
 }
 
+static double rd_real_raw(reader *r, double typical);
+
 /* A double that is often near `typical`, otherwise one of the values importers get wrong. */
 static double rd_real(reader *r, double typical)
+{
+    double d = rd_real_raw(r, typical);
+    if (FUZZ_BOUNDED_STEPS && d != 0.0 && fabs(d) < 1e-9)
+        d = 0.0;
+    return d;
+}
+
+static double rd_real_raw(reader *r, double typical)
 {
     uint8_t sel = rd_u8(r);
     double d;
@@ -268,6 +304,7 @@ static void check_status(fmi2Status s, const char *fn)
 /* Every fmi2Error/fmi2Fatal from a live instance must come with a reason in the log. */
 static fmi2Status after_call(harness *h, int slot, long logged_before, fmi2Status s, const char *fn)
 {
+    TRACE("slot %d %s -> %d\n", slot, fn, (int)s);
     check_status(s, fn);
     if (s >= fmi2Error)
         h->env[slot].errored = 1;
@@ -465,8 +502,10 @@ static void op_set_real(harness *h, reader *r, int slot)
     double typ[MAX_N], val[MAX_N];
     int vi[MAX_N];
     pick_vrs(r, 'R', vr, typ, vi, n);
-    for (size_t i = 0; i < n; i++)
+    for (size_t i = 0; i < n; i++) {
         val[i] = rd_real(r, typ[i]);
+        TRACE("slot %d set real vr %u (%s) = %.17g\n", slot, vr[i], vi[i] >= 0 ? fz_vars[vi[i]].name : "?", val[i]);
+    }
     uint8_t nul = rd_u8(r);
     CALL(h, slot, fmi2SetReal, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
 }
@@ -494,8 +533,11 @@ static void op_set_int(harness *h, reader *r, int slot, int boolean)
     double typ[MAX_N];
     int val[MAX_N], vi[MAX_N];
     pick_vrs(r, boolean ? 'B' : 'I', vr, typ, vi, n);
-    for (size_t i = 0; i < n; i++)
+    for (size_t i = 0; i < n; i++) {
         val[i] = boolean ? ((rd_u8(r) & 3) == 3 ? rd_int(r) : (rd_u8(r) & 1)) : rd_int(r);
+        TRACE("slot %d set %s vr %u (%s) = %d\n", slot, boolean ? "boolean" : "integer", vr[i],
+              vi[i] >= 0 ? fz_vars[vi[i]].name : "?", val[i]);
+    }
     uint8_t nul = rd_u8(r);
     if (boolean)
         CALL(h, slot, fmi2SetBoolean, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
@@ -567,6 +609,9 @@ static double rd_step(reader *r, const harness *h, int slot)
 
 static fmi2Status do_step(harness *h, int slot, double tc, double step, fmi2Boolean no_rollback)
 {
+    if (FUZZ_BOUNDED_STEPS && step > 100.0 && isfinite(step))
+        step = 100.0;
+    TRACE("slot %d fmi2DoStep(t=%.17g, h=%.17g)\n", slot, tc, step);
     fmi2Status s = CALL(h, slot, fmi2DoStep, tc, step, no_rollback);
     if (s <= fmi2Warning)
         h->t[slot] = tc + step;
@@ -650,9 +695,24 @@ static void op_deserialize(harness *h, reader *r, int slot)
             len += 1 + rd_u8(r) % 16; /* extended */
         buf = calloc(len ? len : 1, 1);
         memcpy(buf, h->ser, len < h->ser_len ? len : h->ser_len);
-        int nflip = rd_u8(r) % 4;
-        for (int i = 0; i < nflip && len > 0; i++)
-            buf[rd_u32(r) % len] ^= (uint8_t)(1u << (rd_u8(r) % 8));
+        /* bit flips anywhere, or a whole aligned word replaced: a field (an offset, an enum, an
+         * index) set to a value no real state holds */
+        int nmut = rd_u8(r) % 4;
+        for (int i = 0; i < nmut && len >= 8; i++) {
+            uint8_t kind = rd_u8(r) % 3;
+            size_t at = rd_u32(r) % len;
+            if (kind == 0) {
+                buf[at] ^= (uint8_t)(1u << (rd_u8(r) % 8));
+            } else if (kind == 1) {
+                int v = rd_int(r);
+                at = (at & ~(size_t)3) <= len - 4 ? (at & ~(size_t)3) : len - 4;
+                memcpy(buf + at, &v, sizeof v);
+            } else {
+                double d = rd_real(r, 1.0);
+                at = (at & ~(size_t)7) <= len - 8 ? (at & ~(size_t)7) : len - 8;
+                memcpy(buf + at, &d, sizeof d);
+            }
+        }
     }
     if (h->st[slot][k] != NULL) {
         CALL(h, slot, fmi2FreeFMUstate, &h->st[slot][k]);
