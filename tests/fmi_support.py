@@ -139,11 +139,11 @@ class Instance:
             self.freed = True
 
 
-def expect_error(log: LogCapture, fn, *args: Any, contains: str | None = None) -> str:
+def expect_error(log: LogCapture, fn, *args: Any, contains: str | None = None, **kwargs: Any) -> str:
     """Call fn, require fmi2Error (fmpy raises) and a logged error; return the error text."""
     log.clear()
     try:
-        fn(*args)
+        fn(*args, **kwargs)
     except FMICallException as e:
         assert e.status == FMI_ERROR, f"{e.function} returned {e.status}, expected fmi2Error"
     else:
@@ -153,6 +153,22 @@ def expect_error(log: LogCapture, fn, *args: Any, contains: str | None = None) -
     text = "\n".join(errs)
     if contains is not None:
         assert contains in text, f"expected {contains!r} in the error message, got:\n{text}"
+    return text
+
+
+def raw_call(fmu: Any, fname: str, *args: Any) -> int:
+    """Call an fmi2 function fmpy does not bind for this interface type; returns the status."""
+    f = getattr(fmu.dll, fname)
+    f.restype = ctypes.c_int
+    return f(*args)
+
+
+def expect_raw_error(log: LogCapture, fmu: Any, fname: str, *args: Any, contains: str) -> str:
+    log.clear()
+    status = raw_call(fmu, fname, *args)
+    assert status == FMI_ERROR, f"{fname} returned {status}, expected fmi2Error"
+    text = "\n".join(log.errors())
+    assert contains in text, f"expected {contains!r} in the error message, got:\n{text}"
     return text
 
 

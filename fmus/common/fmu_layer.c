@@ -190,9 +190,15 @@ static fmu_instance *as_instance(fmi2Component comp) {
     return c;
 }
 
-static int enter(fmu_instance *c, int mask, const char *fn) {
+/* need_type: fmi2ModelExchange / fmi2CoSimulation for interface-specific functions, -1 for any */
+static int enter(fmu_instance *c, int mask, const char *fn, int need_type) {
     if (c == NULL) return 0; /* nothing to log with */
     if (c->log_mask & (1u << LOG_ALL)) log_msg(c, fmi2OK, LOG_ALL, "%s", fn);
+    if (need_type >= 0 && (int)c->type != need_type) {
+        LOG_ERR(c, "%s: not available for a %s instance", fn,
+                c->type == fmi2CoSimulation ? "Co-Simulation" : "Model Exchange");
+        return 0;
+    }
     if (!(c->state & mask)) {
         LOG_ERR(c, "%s: illegal call sequence (instance is in state %s)", fn, state_name(c->state));
         return 0;
@@ -202,16 +208,15 @@ static int enter(fmu_instance *c, int mask, const char *fn) {
 
 #define ENTER(fn, mask)                                                                            \
     fmu_instance *c = as_instance(comp);                                                           \
-    if (!enter(c, (mask), (fn))) return fmi2Error
+    if (!enter(c, (mask), (fn), -1)) return fmi2Error
 
-#define REQUIRE_TYPE(fn, t)                                                                        \
-    do {                                                                                           \
-        if (c->type != (t)) {                                                                      \
-            LOG_ERR(c, "%s: not available for a %s instance", fn,                                  \
-                    c->type == fmi2CoSimulation ? "Co-Simulation" : "Model Exchange");             \
-            return fmi2Error;                                                                      \
-        }                                                                                          \
-    } while (0)
+#define ENTER_CS(fn, mask)                                                                         \
+    fmu_instance *c = as_instance(comp);                                                           \
+    if (!enter(c, (mask), (fn), (int)fmi2CoSimulation)) return fmi2Error
+
+#define ENTER_ME(fn, mask)                                                                         \
+    fmu_instance *c = as_instance(comp);                                                           \
+    if (!enter(c, (mask), (fn), (int)fmi2ModelExchange)) return fmi2Error
 
 #define REQUIRE_PTR(fn, p)                                                                         \
     do {                                                                                           \
@@ -919,8 +924,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueRefer
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
-    ENTER("fmi2SetRealInputDerivatives", ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE);
-    REQUIRE_TYPE("fmi2SetRealInputDerivatives", fmi2CoSimulation);
+    ENTER_CS("fmi2SetRealInputDerivatives", ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE);
     if (nvr == 0) return fmi2OK;
     LOG_ERR(c, "fmi2SetRealInputDerivatives: inputs are held over a step (canInterpolateInputs=\"false\")");
     return fmi2Error;
@@ -929,8 +933,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueRefere
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
     (void)vr, (void)order, (void)value;
-    ENTER("fmi2GetRealOutputDerivatives", ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR);
-    REQUIRE_TYPE("fmi2GetRealOutputDerivatives", fmi2CoSimulation);
+    ENTER_CS("fmi2GetRealOutputDerivatives", ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED | ST_ERROR);
     if (nvr == 0) return fmi2OK;
     LOG_ERR(c, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder=\"0\")");
     return fmi2Error;
@@ -942,8 +945,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fm
     char msg[MSG_LEN] = "";
     double tol;
     (void)noSetFMUStatePriorToCurrentPoint;
-    ENTER("fmi2DoStep", ST_STEP_COMPLETE);
-    REQUIRE_TYPE("fmi2DoStep", fmi2CoSimulation);
+    ENTER_CS("fmi2DoStep", ST_STEP_COMPLETE);
     if (!isfinite(tc) || !isfinite(h) || h <= 0.0) {
         LOG_ERR(c, "fmi2DoStep: need a finite currentCommunicationPoint and communicationStepSize > 0, got "
                    "t = %g, h = %g",
@@ -975,14 +977,13 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fm
 }
 
 fmi2Status fmi2CancelStep(fmi2Component comp) {
-    ENTER("fmi2CancelStep", ST_STEP_COMPLETE | ST_STEP_FAILED);
+    ENTER_CS("fmi2CancelStep", ST_STEP_COMPLETE | ST_STEP_FAILED);
     LOG_ERR(c, "fmi2CancelStep: fmi2DoStep always completes synchronously (canRunAsynchronuously=\"false\")");
     return fmi2Error;
 }
 
 fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
-    ENTER("fmi2GetStatus", M_CS_STATUS);
-    REQUIRE_TYPE("fmi2GetStatus", fmi2CoSimulation);
+    ENTER_CS("fmi2GetStatus", M_CS_STATUS);
     REQUIRE_PTR("fmi2GetStatus", value);
     if (s == fmi2DoStepStatus) { /* steps never pend: the last one completed */
         *value = fmi2OK;
@@ -993,8 +994,7 @@ fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status 
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
-    ENTER("fmi2GetRealStatus", M_CS_STATUS);
-    REQUIRE_TYPE("fmi2GetRealStatus", fmi2CoSimulation);
+    ENTER_CS("fmi2GetRealStatus", M_CS_STATUS);
     REQUIRE_PTR("fmi2GetRealStatus", value);
     if (s == fmi2LastSuccessfulTime) {
         *value = c->time;
@@ -1006,15 +1006,13 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
     (void)value;
-    ENTER("fmi2GetIntegerStatus", M_CS_STATUS);
-    REQUIRE_TYPE("fmi2GetIntegerStatus", fmi2CoSimulation);
+    ENTER_CS("fmi2GetIntegerStatus", M_CS_STATUS);
     log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetIntegerStatus: status kind %d is not available", (int)s);
     return fmi2Discard;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
-    ENTER("fmi2GetBooleanStatus", M_CS_STATUS);
-    REQUIRE_TYPE("fmi2GetBooleanStatus", fmi2CoSimulation);
+    ENTER_CS("fmi2GetBooleanStatus", M_CS_STATUS);
     REQUIRE_PTR("fmi2GetBooleanStatus", value);
     if (s == fmi2Terminated) { /* the model never asks to end the simulation */
         *value = fmi2False;
@@ -1026,8 +1024,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2
 
 fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
     (void)value;
-    ENTER("fmi2GetStringStatus", M_CS_STATUS);
-    REQUIRE_TYPE("fmi2GetStringStatus", fmi2CoSimulation);
+    ENTER_CS("fmi2GetStringStatus", M_CS_STATUS);
     log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetStringStatus: status kind %d is not available", (int)s);
     return fmi2Discard;
 }
@@ -1037,8 +1034,7 @@ fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2S
 /* ---------------------------------------------------------------------------------------------- */
 
 fmi2Status fmi2EnterEventMode(fmi2Component comp) {
-    ENTER("fmi2EnterEventMode", ST_EVENT_MODE | ST_CONT_MODE);
-    REQUIRE_TYPE("fmi2EnterEventMode", fmi2ModelExchange);
+    ENTER_ME("fmi2EnterEventMode", ST_EVENT_MODE | ST_CONT_MODE);
     c->state = ST_EVENT_MODE;
     return fmi2OK;
 }
@@ -1046,8 +1042,7 @@ fmi2Status fmi2EnterEventMode(fmi2Component comp) {
 fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *eventInfo) {
     double t_next = 0.0;
     int has_next = 0;
-    ENTER("fmi2NewDiscreteStates", ST_EVENT_MODE);
-    REQUIRE_TYPE("fmi2NewDiscreteStates", fmi2ModelExchange);
+    ENTER_ME("fmi2NewDiscreteStates", ST_EVENT_MODE);
     REQUIRE_PTR("fmi2NewDiscreteStates", eventInfo);
     if (c->dirty) c->model->inputs(c->mdata, c->vars);
     if (c->model->event_update != NULL)
@@ -1064,8 +1059,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *eventInfo) {
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
-    ENTER("fmi2EnterContinuousTimeMode", ST_EVENT_MODE);
-    REQUIRE_TYPE("fmi2EnterContinuousTimeMode", fmi2ModelExchange);
+    ENTER_ME("fmi2EnterContinuousTimeMode", ST_EVENT_MODE);
     c->state = ST_CONT_MODE;
     return fmi2OK;
 }
@@ -1073,8 +1067,7 @@ fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    ENTER("fmi2CompletedIntegratorStep", ST_CONT_MODE);
-    REQUIRE_TYPE("fmi2CompletedIntegratorStep", fmi2ModelExchange);
+    ENTER_ME("fmi2CompletedIntegratorStep", ST_CONT_MODE);
     REQUIRE_PTR("fmi2CompletedIntegratorStep", enterEventMode);
     REQUIRE_PTR("fmi2CompletedIntegratorStep", terminateSimulation);
     *enterEventMode = fmi2False; /* no step events: faults are time events */
@@ -1083,8 +1076,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUS
 }
 
 fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
-    ENTER("fmi2SetTime", ST_EVENT_MODE | ST_CONT_MODE);
-    REQUIRE_TYPE("fmi2SetTime", fmi2ModelExchange);
+    ENTER_ME("fmi2SetTime", ST_EVENT_MODE | ST_CONT_MODE);
     if (!isfinite(time)) {
         LOG_ERR(c, "fmi2SetTime: time = %g is not finite", time);
         return fmi2Error;
@@ -1096,8 +1088,7 @@ fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
 
 fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx) {
     const fmu_model *M;
-    ENTER("fmi2SetContinuousStates", ST_CONT_MODE);
-    REQUIRE_TYPE("fmi2SetContinuousStates", fmi2ModelExchange);
+    ENTER_ME("fmi2SetContinuousStates", ST_CONT_MODE);
     M = c->model;
     if (nx != M->desc->n_states) {
         LOG_ERR(c, "fmi2SetContinuousStates: nx = %zu, the model has %zu states", nx, M->desc->n_states);
@@ -1119,8 +1110,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_
 fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx) {
     const fmu_model *M;
     char msg[MSG_LEN] = "";
-    ENTER("fmi2GetDerivatives", M_DERIVATIVES);
-    REQUIRE_TYPE("fmi2GetDerivatives", fmi2ModelExchange);
+    ENTER_ME("fmi2GetDerivatives", M_DERIVATIVES);
     M = c->model;
     if (nx != M->desc->n_states) {
         LOG_ERR(c, "fmi2GetDerivatives: nx = %zu, the model has %zu states", nx, M->desc->n_states);
@@ -1138,8 +1128,7 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
 
 fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni) {
     (void)eventIndicators;
-    ENTER("fmi2GetEventIndicators", M_ME_STATES);
-    REQUIRE_TYPE("fmi2GetEventIndicators", fmi2ModelExchange);
+    ENTER_ME("fmi2GetEventIndicators", M_ME_STATES);
     if (ni != c->model->desc->n_event_indicators) {
         LOG_ERR(c, "fmi2GetEventIndicators: ni = %zu, the model has %zu event indicators", ni,
                 c->model->desc->n_event_indicators);
@@ -1150,8 +1139,7 @@ fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[]
 
 fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
     const fmu_model *M;
-    ENTER("fmi2GetContinuousStates", M_ME_STATES);
-    REQUIRE_TYPE("fmi2GetContinuousStates", fmi2ModelExchange);
+    ENTER_ME("fmi2GetContinuousStates", M_ME_STATES);
     M = c->model;
     if (nx != M->desc->n_states) {
         LOG_ERR(c, "fmi2GetContinuousStates: nx = %zu, the model has %zu states", nx, M->desc->n_states);
@@ -1166,8 +1154,7 @@ fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) 
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[], size_t nx) {
     const fmu_model *M;
-    ENTER("fmi2GetNominalsOfContinuousStates", M_NOMINALS);
-    REQUIRE_TYPE("fmi2GetNominalsOfContinuousStates", fmi2ModelExchange);
+    ENTER_ME("fmi2GetNominalsOfContinuousStates", M_NOMINALS);
     M = c->model;
     if (nx != M->desc->n_states) {
         LOG_ERR(c, "fmi2GetNominalsOfContinuousStates: nx = %zu, the model has %zu states", nx,
