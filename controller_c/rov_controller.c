@@ -63,6 +63,9 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->rho_obs[1] = 0.15;
     par->rho_obs[2] = 0.1;
     par->h_obs_max = 1e-3;
+    /* designed for 10 ms; both exchange schemes keep the issue's figures up to 25 ms, a Jacobi
+     * loop at 30 ms loses the yaw axis after a fault (controller_c/README.md) */
+    par->h_comm_max = 0.025;
 
     par->fdi_enabled = 1;
     par->reconfig_enabled = 1;
@@ -93,6 +96,7 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
         {"p1", par->p1}, {"p6", par->p6}, {"d_a", par->d_a}, {"T_max", par->T_max},
         {"lambda1", par->lambda[0]}, {"lambda2", par->lambda[1]}, {"lambda3", par->lambda[2]},
         {"obs_omega", par->obs_omega}, {"h_obs_max", par->h_obs_max},
+        {"h_comm_max", par->h_comm_max},
         {"s_threshold1", par->s_threshold[0]}, {"s_threshold2", par->s_threshold[1]},
         {"s_threshold3", par->s_threshold[2]}, {"iso_window_min", par->iso_window_min}};
     const struct named nonneg[] = {
@@ -535,6 +539,8 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
 
     if (!(isfinite(t) && isfinite(h) && h > 0.0) || !all_finite(zp, 3) || !all_finite(zd, 3))
         return -1;
+    if (h > c->par.h_comm_max * (1.0 + ROV_NSUB_SLACK))
+        return -2;
     if (!n.started) {
         /* inputs set after initialisation are a fresh measurement at t0, not a displacement */
         for (i = 0; i < 3; ++i)

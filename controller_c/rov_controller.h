@@ -34,6 +34,8 @@ typedef struct {
     double rho_obs[3]; /* bound of the observer's robust (disturbance) term used by the control
                           [m/s^2, m/s^2, rad/s^2]: the fault-free uncertainty bound rho_4..rho_6 */
     double h_obs_max;  /* largest observer sub-step inside a communication step [s] */
+    double h_comm_max; /* largest communication step accepted [s]: the observer correction and the
+                          boundary layer are tuned for sampled operation up to this step */
 
     int fdi_enabled;      /* detection + isolation on/off */
     int reconfig_enabled; /* reconfiguration (16) after isolation on/off */
@@ -97,7 +99,7 @@ void rov_ctrl_init(rov_ctrl *c, const rov_ctrl_params *par, double t0, const dou
 
 /* One communication step at time t of length h > 0 (see the header comment). zp = measured
  * [x, y, phi] at t, zd = set point [x_ref, y_ref, phi_ref]. 0 on success, -1 if an input or the
- * result is not finite (the state is then left as it was). */
+ * result is not finite, -2 if h exceeds par.h_comm_max (the state is then left as it was). */
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3]);
 
 /* The generalised force [Tx, Ty, Mz] of thrusts T at yaw phi: eq. (2). */

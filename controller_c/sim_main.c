@@ -54,7 +54,7 @@ static int set_ctrl(rov_ctrl_params *cp, const char *name, double v)
         {"s_threshold3", &cp->s_threshold[2]}, {"t_arm", &cp->t_arm},
         {"iso_window_min", &cp->iso_window_min}, {"iso_window_max", &cp->iso_window_max},
         {"iso_confidence_min", &cp->iso_confidence_min}, {"T_redundant", &cp->T_redundant},
-        {"h_obs_max", &cp->h_obs_max}};
+        {"h_obs_max", &cp->h_obs_max}, {"h_comm_max", &cp->h_comm_max}};
     size_t i;
     for (i = 0; i < sizeof tab / sizeof tab[0]; ++i)
         if (strcmp(tab[i].n, name) == 0) {

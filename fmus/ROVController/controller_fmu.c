@@ -47,6 +47,7 @@ static void params_of(const ROVController_vars *v, rov_ctrl_params *par) {
     par->rho_obs[1] = v->rho_obs2;
     par->rho_obs[2] = v->rho_obs3;
     par->h_obs_max = v->h_obs_max;
+    par->h_comm_max = v->h_comm_max;
     par->fdi_enabled = v->fdi_enabled != 0;
     par->reconfig_enabled = v->reconfig_enabled != 0;
     par->s_threshold[0] = v->s_threshold1;
@@ -147,7 +148,14 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     ctrl_model *m = (ctrl_model *)model;
     const int was_detected = m->c.fault_detected, was_isolated = m->c.fault_thruster;
     if (inputs_finite(m, msg, msg_len) != 0) return -1;
-    if (rov_ctrl_step(&m->c, t, h, m->zp, m->zd) != 0) {
+    const int rc = rov_ctrl_step(&m->c, t, h, m->zp, m->zd);
+    if (rc == -2) {
+        snprintf(msg, msg_len, "communicationStepSize %g s exceeds h_comm_max = %g s: the observer "
+                 "(obs_omega = %g 1/s) and the boundary layer are tuned for sampled operation up to "
+                 "h_comm_max (raise it at your own risk)", h, m->c.par.h_comm_max, m->c.par.obs_omega);
+        return -1;
+    }
+    if (rc != 0) {
         snprintf(msg, msg_len, "the controller state became non-finite at t = %.17g s (inputs x = %g, "
                  "y = %g, phi = %g); state left as it was", t, m->zp[0], m->zp[1], m->zp[2]);
         return -1;
