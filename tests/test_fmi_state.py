@@ -1,0 +1,266 @@
+"""FMU state of ROVPlant.fmu: get/set and serialize/deserialize continue bit-identically (also in
+another process), fmi2Reset restores start values and time, instances do not interact."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmi_support import ROOT, Instance, expect_error, extract, fmu_path
+
+MODEL = "ROVPlant"
+H = 0.01
+OUT = ["x", "y", "phi", "x_dot", "y_dot", "phi_dot", "T1_actual", "T2_actual", "T3_actual", "T4_actual"]
+# incipient fault (eq. 12) of T3 inside a step: the FMU state must carry the latch and T_pre
+PARAMS = dict(fault_thruster=3, fault_type=2, fault_time=0.505, fault_value=-1500.0, fault_tau=0.3,
+              p1=3300.0, p6=900.0, Vcx=0.15, Vcy=-0.05)
+SNAP_STEP, END_STEP = 30, 120
+
+
+def command(k: int) -> list[float]:
+    """A thrust sequence that changes every step, so a wrong restore cannot go unnoticed."""
+    return [800.0 + 400.0 * np.sin(0.1 * k), -300.0 + 50.0 * k % 700, 1200.0 * np.cos(0.07 * k), 950.0]
+
+
+def run(inst: Instance, k0: int, k1: int) -> np.ndarray:
+    vr_in = [inst.vr(n) for n in ("T1", "T2", "T3", "T4")]
+    vr_out = [inst.vr(n) for n in OUT]
+    rows = []
+    for k in range(k0, k1):
+        inst.fmu.setReal(vr_in, command(k))
+        inst.fmu.doStep(k * H, H)
+        rows.append(inst.fmu.getReal(vr_out))
+    return np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def unzipped(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return extract(fmu_path(MODEL), tmp_path_factory.mktemp("state") / "fmu")
+
+
+@pytest.fixture
+def inst(unzipped: Path):
+    i = Instance(unzipped, name="a", logging_on=False)
+    i.init(**PARAMS)
+    yield i
+    i.free()
+
+
+@pytest.fixture(scope="module")
+def reference(unzipped: Path) -> np.ndarray:
+    """Outputs of steps SNAP_STEP..END_STEP of one uninterrupted run."""
+    i = Instance(unzipped, name="ref", logging_on=False)
+    try:
+        i.init(**PARAMS)
+        return run(i, 0, END_STEP)[SNAP_STEP:]
+    finally:
+        i.free()
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_get_set_state_continues_bit_identically(inst: Instance, reference: np.ndarray) -> None:
+    run(inst, 0, SNAP_STEP)
+    state = inst.fmu.getFMUstate()
+    first = run(inst, SNAP_STEP, END_STEP)
+    assert _same(first, reference)
+    assert inst.get1("fault_active")
+    inst.fmu.setFMUstate(state)                        # back to t = 0.3: time and latch restored
+    assert not inst.get1("fault_active")
+    again = run(inst, SNAP_STEP, END_STEP)
+    assert _same(again, reference)
+    inst.fmu.setFMUstate(state)                        # a state can be set more than once
+    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+    inst.fmu.freeFMUstate(state)
+    assert state.value is None
+
+
+def test_state_is_a_deep_copy_usable_by_another_instance(unzipped: Path, inst: Instance,
+                                                         reference: np.ndarray) -> None:
+    run(inst, 0, SNAP_STEP)
+    state = inst.fmu.getFMUstate()
+    run(inst, SNAP_STEP, END_STEP)                     # the source instance moves on
+    other = Instance(unzipped, name="b", logging_on=False)
+    try:
+        other.init()                                   # default parameters: all replaced by the state
+        other.fmu.setFMUstate(state)
+        assert _same(run(other, SNAP_STEP, END_STEP), reference)
+        assert other.get1("p1") == PARAMS["p1"]
+    finally:
+        inst.fmu.freeFMUstate(state)
+        other.free()
+
+
+def test_serialized_state_continues_bit_identically(inst: Instance, reference: np.ndarray) -> None:
+    run(inst, 0, SNAP_STEP)
+    state = inst.fmu.getFMUstate()
+    data = inst.fmu.serializeFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    assert data[:8] == b"FMU2SNAP"
+    run(inst, SNAP_STEP, END_STEP)
+    restored = inst.fmu.deSerializeFMUstate(data)
+    inst.fmu.setFMUstate(restored)
+    inst.fmu.freeFMUstate(restored)                    # the instance does not depend on the state object
+    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+
+
+def test_serialized_state_restores_in_another_process(inst: Instance, unzipped: Path, tmp_path: Path,
+                                                      reference: np.ndarray) -> None:
+    run(inst, 0, SNAP_STEP)
+    state = inst.fmu.getFMUstate()
+    (tmp_path / "state.bin").write_bytes(inst.fmu.serializeFMUstate(state))
+    inst.fmu.freeFMUstate(state)
+    script = textwrap.dedent(f"""
+        import sys
+        import numpy as np
+        sys.path.insert(0, {str(ROOT / 'tests')!r})
+        from pathlib import Path
+        from fmi_support import Instance
+        from test_fmi_state import run
+        inst = Instance(Path({str(unzipped)!r}), name="elsewhere", logging_on=False)
+        inst.init()
+        s = inst.fmu.deSerializeFMUstate(Path({str(tmp_path / 'state.bin')!r}).read_bytes())
+        inst.fmu.setFMUstate(s)
+        inst.fmu.freeFMUstate(s)
+        np.save({str(tmp_path / 'out.npy')!r}, run(inst, {SNAP_STEP}, {END_STEP}))
+        inst.free()
+    """)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert _same(np.load(tmp_path / "out.npy"), reference)
+
+
+def test_foreign_or_damaged_state_bytes_are_refused(unzipped: Path, inst: Instance) -> None:
+    run(inst, 0, 5)
+    state = inst.fmu.getFMUstate()
+    good = inst.fmu.serializeFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    damaged = {
+        "bad magic": b"X" + good[1:],
+        "truncated": good[:-8],
+        "too short": good[:16],
+        "other GUID": good.replace(inst.md.guid.encode()[:10], b"{ffffffff-"),
+    }
+    for what, data in damaged.items():
+        assert data != good, what
+        expect_error(inst.log, inst.fmu.deSerializeFMUstate, data)
+    me = Instance(unzipped, kind="me", name="me", logging_on=False)
+    try:
+        me.fmu.setupExperiment(startTime=0.0)
+        me.fmu.enterInitializationMode()
+        expect_error(me.log, me.fmu.deSerializeFMUstate, good, contains="other fmuType")
+    finally:
+        me.free()
+    before = inst.get(*OUT)
+    inst.fmu.doStep(5 * H, H)                           # the instance was not touched
+    assert inst.get(*OUT) != before
+
+
+def test_set_state_recovers_from_the_error_state(unzipped: Path, reference: np.ndarray) -> None:
+    a = Instance(unzipped, name="a", logging_on=False)
+    b = Instance(unzipped, name="b", logging_on=False)
+    try:
+        a.init(**PARAMS)
+        run(a, 0, SNAP_STEP)
+        data = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+        b.fmu.setupExperiment(startTime=0.0)
+        b.fmu.enterInitializationMode()
+        b.set(T_max=-1.0)
+        expect_error(b.log, b.fmu.exitInitializationMode, contains="T_max")
+        expect_error(b.log, b.fmu.doStep, 0.0, H, contains="illegal call sequence")  # Error state
+        s = b.fmu.deSerializeFMUstate(data)
+        b.fmu.setFMUstate(s)
+        b.fmu.freeFMUstate(s)
+        assert _same(run(b, SNAP_STEP, END_STEP), reference)
+    finally:
+        a.free()
+        b.free()
+
+
+def test_reset_restores_start_values_and_time(unzipped: Path, inst: Instance) -> None:
+    fresh = Instance(unzipped, name="fresh", logging_on=False)
+    try:
+        fresh.init()
+        want = run(fresh, 0, 50)
+    finally:
+        fresh.free()
+    run(inst, 0, 80)                                    # perturbed parameters, fault, t = 0.8
+    inst.fmu.reset()
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    for v in inst.md.modelVariables:                    # every start value is back
+        if v.start is not None:
+            got = inst.get1(v.name)
+            assert str(got).lower() == str(v.start).lower() or got == type(got)(float(v.start)), v.name
+    inst.fmu.exitInitializationMode()
+    assert inst.get(*OUT) == [0.0] * len(OUT)
+    assert inst.fmu.getRealStatus(2) == 0.0             # fmi2LastSuccessfulTime: time is back to 0
+    assert _same(run(inst, 0, 50), want)
+
+
+def test_two_instances_in_one_process_do_not_interact(unzipped: Path) -> None:
+    def solo(params: dict) -> np.ndarray:
+        i = Instance(unzipped, name="solo", logging_on=False)
+        try:
+            i.init(**params)
+            return run(i, 0, 60)
+        finally:
+            i.free()
+
+    other = dict(fault_thruster=1, fault_type=1, fault_time=0.2, fault_value=0.0, x0=1.0, phi0=0.3)
+    want_a, want_b = solo(PARAMS), solo(other)
+    a = Instance(unzipped, name="a", logging_on=False)
+    b = Instance(unzipped, name="b", logging_on=False)
+    try:
+        a.init(**PARAMS)
+        b.init(**other)
+        rows_a, rows_b = [], []
+        for k in range(60):                             # interleaved, every step
+            rows_a.append(run(a, k, k + 1)[0])
+            rows_b.append(run(b, k, k + 1)[0])
+        assert _same(np.array(rows_a), want_a)
+        assert _same(np.array(rows_b), want_b)
+    finally:
+        a.free()
+        b.free()
+
+
+def test_model_exchange_state_round_trip(unzipped: Path) -> None:
+    me = Instance(unzipped, kind="me", name="me", logging_on=False)
+    try:
+        f = me.fmu
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        me.set(**PARAMS)
+        f.exitInitializationMode()
+        info = f.newDiscreteStates()
+        assert info[4] and info[5] == PARAMS["fault_time"]   # the fault time is announced as a time event
+        f.enterContinuousTimeMode()
+        f.setReal([me.vr("T1")], [1000.0])
+
+        def vec(getter) -> list[float]:
+            buf = (ctypes.c_double * 6)()
+            getter(buf, 6)
+            return list(buf)
+
+        state = f.getFMUstate()
+        dx0 = vec(f.getDerivatives)
+        x = (ctypes.c_double * 6)(0.4, -0.2, 0.1, 0.3, 0.0, -0.05)
+        f.setContinuousStates(x, 6)
+        f.setTime(0.25)
+        assert vec(f.getDerivatives) != dx0
+        assert vec(f.getContinuousStates) == list(x)
+        f.setFMUstate(state)
+        assert vec(f.getDerivatives) == dx0
+        assert vec(f.getContinuousStates) == [0.0] * 6
+        f.freeFMUstate(state)
+    finally:
+        me.free()
