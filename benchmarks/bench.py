@@ -86,7 +86,7 @@ def build_cloop(cache: Path) -> Path:
 
 
 def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
-           work: Path) -> tuple[float, float]:
+           work: Path) -> tuple[float, tuple[float, ...]]:
     lines = []
     mds = []
     for k, fmu in enumerate((plant, ctrl)):
@@ -108,17 +108,18 @@ def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: in
     out = subprocess.run([str(exe), str(spec), repr(h), str(steps), str(repeats)],
                          capture_output=True, text=True, check=True)
     fields = dict(kv.split("=") for kv in out.stdout.split())
-    return float(fields["us_per_step"]), float(fields["checksum"])
+    return float(fields["us_per_step"]), tuple(float(v) for v in fields["last"].split(","))
 
 
 # ----------------------------------------------------------------------------- (a) our master
 
-def master(plant: Path, ctrl: Path, h: float, steps: int, repeats: int, backend: str) -> tuple[float, float, str]:
+def master(plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
+           backend: str) -> tuple[float, tuple[float, ...], str]:
     from cosim.fmu import FMUComponent
     from cosim.master import Master
     from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
     best = float("inf")
-    checksum = float("nan")
+    last: tuple[float, ...] = ()
     active = backend
     for _ in range(repeats):
         with FMUComponent(plant, PLANT) as p, FMUComponent(ctrl, CONTROLLER) as c:
@@ -136,9 +137,9 @@ def master(plant: Path, ctrl: Path, h: float, steps: int, repeats: int, backend:
                 raise SystemExit(f"bench: master run failed: {r.stop_message()}")
             active = getattr(m.backend, "active", m.backend.name)
         best = min(best, wall / steps * 1e6)
-        checksum = sum(float(r[f"{PLANT}.{v}"][-1]) for v in PLANT_OUT) + \
-            sum(float(r[f"{CONTROLLER}.{v}"][-1]) for v in CTRL_OUT)
-    return best, checksum, active
+        last = tuple(float(r[f"{PLANT}.{v}"][-1]) for v in PLANT_OUT) + \
+            tuple(float(r[f"{CONTROLLER}.{v}"][-1]) for v in CTRL_OUT)
+    return best, last, active
 
 
 # ----------------------------------------------------------------------------- (b) naive fmpy
@@ -153,9 +154,9 @@ def _slave(path: Path, name: str) -> tuple[FMU2Slave, Any, str]:
     return s, md, d
 
 
-def naive_fmpy(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> tuple[float, float]:
+def naive_fmpy(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> tuple[float, tuple[float, ...]]:
     best = float("inf")
-    checksum = float("nan")
+    last: tuple[float, ...] = ()
     for _ in range(repeats):
         p, pmd, pd = _slave(plant, "plant")
         c, cmd_, cd = _slave(ctrl, "controller")
@@ -183,20 +184,22 @@ def naive_fmpy(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> t
             x = p.getReal(p_out)
             record.append(x + T)
         best = min(best, (time.perf_counter() - t_start) / steps * 1e6)
-        checksum = sum(record[-1])
+        last = tuple(record[-1])
         for s, d in ((p, pd), (c, cd)):
             s.terminate()
             s.freeInstance()
             s.freeLibrary()
             shutil.rmtree(d, ignore_errors=True)
-    return best, checksum
+    return best, last
 
 
 # ----------------------------------------------------------------------------- (c) libcosim
 
 LIBCOSIM_CHILD = textwrap.dedent("""
     import json, os, sys, time
-    os.sched_setaffinity(0, {cpu})          # before libcosim starts its worker threads
+    os.sched_setaffinity(0, {{{cpu}}})      # before libcosim starts its worker threads
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.ERROR)   # its default prints every FMU log line (trace)
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimSlave import CosimLocalSlave
     from libcosimpy.CosimObserver import CosimObserver
@@ -286,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     exe = build_cloop(cache_dir())
 
     figures: dict[str, dict[str, float | None]] = {}
-    checks: dict[str, dict[str, float]] = {}
+    checks: dict[str, dict[str, tuple[float, ...]]] = {}
     with tempfile.TemporaryDirectory(prefix="rov-bench-") as tmp:
         for label, h, sim in (("1 ms", 0.001, args.sim_time_1ms), ("10 ms", 0.01, args.sim_time_10ms)):
             steps = int(round(sim / h))
@@ -334,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}: {'yes' if v else 'NO ' + str(checks[k])}" for k, v in agree.items())
           + f"; CPUs: {os.cpu_count()}, Python {sys.version.split()[0]}, fmpy {fmpy.__version__}")
     if args.json:
-        args.json.write_text(json.dumps({"us_per_step": figures, "checksums": checks,
+        args.json.write_text(json.dumps({"us_per_step": figures, "final_rows": checks,
                                          "campaign": {"runs": args.campaign_runs, "runs_per_s_1": tp1,
                                                       "runs_per_s_2": tp2, "speedup": tp2 / tp1,
                                                       "wall_1": w1, "wall_2": w2}}, indent=2))

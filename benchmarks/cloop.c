@@ -10,7 +10,7 @@
  *   conn SRC_FMU SRC_VR DST_FMU DST_VR                    (Real outputs to Real inputs)
  *   rec  FMU VR                                           (recorded Real output)
  *   order I J ...                                         (Gauss-Seidel stepping order)
- * Prints "us_per_step=<best of REPEATS> checksum=<sum of the last recorded row>" on stdout.
+ * Prints "us_per_step=<best of REPEATS> last=<the last recorded row, %.17g, comma-separated>".
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -188,7 +188,7 @@ int main(int argc, char **argv)
     double *buf = malloc((size_t)n_steps * (s.n_rec + 1) * sizeof *buf);
     double in[MAX_ITEMS];
     if (!val || !buf) { fprintf(stderr, "cloop: out of memory\n"); return 1; }
-    double best = 1e300, checksum = 0.0;
+    double best = 1e300;
 
     for (int rep = 0; rep < repeats; rep++) {
         for (size_t k = 0; k < s.n_fmu; k++) {
@@ -222,14 +222,15 @@ int main(int argc, char **argv)
         }
         const double us = (now() - t_start) / (double)n_steps * 1e6;
         if (us < best) best = us;
-        checksum = 0.0;
-        for (size_t j = 0; j < s.n_rec; j++) checksum += buf[(size_t)(n_steps - 1) * s.n_rec + j];
         for (size_t k = 0; k < s.n_fmu; k++) {
             s.fmu[k].terminate(s.fmu[k].c);
             s.fmu[k].free_instance(s.fmu[k].c);
         }
     }
-    printf("us_per_step=%.6f checksum=%.17g\n", best, checksum);
+    printf("us_per_step=%.6f last=", best);
+    for (size_t j = 0; j < s.n_rec; j++)
+        printf("%s%.17g", j ? "," : "", buf[(size_t)(n_steps - 1) * s.n_rec + j]);
+    printf("\n");
     free(val);
     free(buf);
     return 0;
