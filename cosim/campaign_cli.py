@@ -4,6 +4,8 @@ Output directory (``--out``, default ``results/campaign``):
 
 * ``campaign.json`` - the validated campaign, its fingerprint and the FMUs' GUIDs (checked on
   ``--resume``);
+* ``fmus/`` - copies of the two FMUs taken when the campaign starts: every run, also after
+  ``--resume``, uses these (``build/`` may be rebuilt meanwhile);
 * ``runs.jsonl`` - one JSON object per finished run, appended and flushed as each run finishes,
   in completion order: an interrupted campaign loses no finished run, and ``--resume`` skips the
   run indices already there (a half-written last line is dropped);
@@ -19,6 +21,7 @@ import csv
 import json
 import logging
 import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator, Sequence
@@ -160,17 +163,37 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     d_plant, d_ctrl = default_fmus(spec)
     plant, controller = plant or d_plant, controller or d_ctrl
     out.mkdir(parents=True, exist_ok=True)
-    header = _header(spec, plant, controller)
     results = ResultLog(out / "runs.jsonl")
-    if resume:
+    snapshot = out / "fmus"
+    snap_plant, snap_ctrl = snapshot / "ROVPlant.fmu", snapshot / "ROVController.fmu"
+    if resume and snap_plant.is_file() and snap_ctrl.is_file():
+        # Continue with the FMUs the campaign started with: one campaign, one pair of binaries.
+        header = _header(spec, snap_plant, snap_ctrl)
         _check_resume(out, header)
+        for given, snap in ((plant, snap_plant), (controller, snap_ctrl)):
+            if given.is_file() and given.read_bytes() != snap.read_bytes():
+                log.warning("resuming with the FMU the campaign started with (%s), not %s", snap, given)
         done = results.load(repair=True)
     else:
-        done = results.load()
-        if done:
-            raise CampaignAbort(f"{out}: already holds {len(done)} runs; use --resume to continue "
-                                "that campaign or choose another --out")
-        results.path.unlink(missing_ok=True)
+        header = _header(spec, plant, controller)
+        if resume:
+            _check_resume(out, header)
+            done = results.load(repair=True)
+        else:
+            done = results.load()
+            if done:
+                raise CampaignAbort(f"{out}: already holds {len(done)} runs; use --resume to continue "
+                                    "that campaign or choose another --out")
+            results.path.unlink(missing_ok=True)
+        # Private copies: build/ may be rebuilt while the campaign runs.
+        snapshot.mkdir(exist_ok=True)
+        for src, dst in ((plant, snap_plant), (controller, snap_ctrl)):
+            tmp = dst.with_suffix(".tmp")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)
+        header.update(plant_source=header["plant"], controller_source=header["controller"],
+                      plant=str(snap_plant), controller=str(snap_ctrl))
+    plant, controller = snap_plant, snap_ctrl
     (out / "campaign.json").write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
     todo = [i for i in range(spec.runs) if i not in done]
     if done:
