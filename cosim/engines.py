@@ -75,25 +75,29 @@ def drive_libcosim(ssp: str, stop: float, step: float | None, record: list[str],
     for name, idx in slaves.items():
         for v in ex.slave_variables(idx):
             refs[(name, v.name.decode())] = (idx, v.reference, v.type)
-    readers: list[Callable[[], float]] = []
-    for r in record:
+    # one observer call per slave and type and step: (slave, type) -> [(column, reference)]
+    groups: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for col, r in enumerate(record):
         key = _split(r)
         if key not in refs:
             raise EngineError(f"libcosim: no variable {r}")
         idx, ref, ty = refs[key]
-        if ty == CosimVariableType.REAL.value:
-            readers.append(lambda idx=idx, ref=ref: obs.last_real_values(idx, [ref])[0])
-        elif ty == CosimVariableType.INTEGER.value:
-            readers.append(lambda idx=idx, ref=ref: obs.last_integer_values(idx, [ref])[0])
-        else:
-            readers.append(lambda idx=idx, ref=ref: float(obs.last_boolean_values(idx, [ref])[0]))
+        groups.setdefault((idx, ty), []).append((col, ref))
+    getters = {CosimVariableType.REAL.value: obs.last_real_values,
+               CosimVariableType.INTEGER.value: obs.last_integer_values,
+               CosimVariableType.BOOLEAN.value: obs.last_boolean_values}
+    plan = [(getters[ty], idx, [c for c, _ in items], [r for _, r in items]) for (idx, ty), items in groups.items()]
     h_ns = int(round((step or _ssp_step(ssp)) * 1e9))
     n = int(round(stop * 1e9 / h_ns))
     rows = []
     for k in range(1, n + 1):
         if not ex.step(1):
             raise EngineError(f"libcosim: step {k} failed")
-        rows.append([k * h_ns * 1e-9] + [f() for f in readers])
+        row = [k * h_ns * 1e-9] + [0.0] * len(record)
+        for get, idx, cols, rs in plan:
+            for c, v in zip(cols, get(idx, rs)):
+                row[c + 1] = float(v)
+        rows.append(row)
     _write(out, record, rows)
 
 
@@ -183,8 +187,11 @@ def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = N
                "--record", ",".join(record)]
         if step is not None:
             cmd += ["--step", repr(step)]
+        env = dict(os.environ)
+        pkg_root = str(Path(__file__).resolve().parents[1])  # the child finds this very package
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         try:
-            p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=tmp)
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=tmp, env=env)
         except subprocess.TimeoutExpired:
             raise EngineError(f"{engine}: no result within {timeout:g} s") from None
         if p.returncode != 0 or not os.path.exists(out):

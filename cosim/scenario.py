@@ -93,7 +93,9 @@ class Scenario:
             plant[k] = v
         for p in self.perturbed:
             if self.perturbation:
-                plant[p] = plant_nominal[p] * (1.0 + self.perturbation)
+                # 12 significant digits: 3300 rather than 3300.0000000000005, so that every
+                # importer parsing the SSP's decimal text gets the very same double
+                plant[p] = float(f"{plant_nominal[p] * (1.0 + self.perturbation):.12g}")
         f = self.fault
         plant["fault_thruster"] = f.thruster if f.active else 0
         plant["fault_type"] = FAULT_TYPES[f.type] if f.active else 0
