@@ -205,7 +205,8 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
         from tqdm import tqdm
         executor = make_executor(workers, scheduler)
         log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
-        bar = tqdm(total=len(todo), unit="run", desc=spec.name, disable=not progress,
+        bar = tqdm(total=len(todo), unit="run", desc=spec.name,
+                   disable=not (progress and sys.stderr.isatty()),
                    dynamic_ncols=True)
         counts = {"detected": 0, "false_alarms": 0}
 

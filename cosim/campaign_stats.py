@@ -83,6 +83,12 @@ def summarize(rows: Sequence[dict[str, Any]], spec_json: dict[str, Any] | None =
         "completed": len(ok),
         "failed": len(errors),
         "failed_runs": [{"index": r["index"], "error": r.get("error")} for r in errors],
+        "missed_runs": [{"index": r["index"], "fault_kind": r["fault_kind"],
+                         "fault_thruster": r["fault_thruster"], "fault_size": r.get("fault_size")}
+                        for r in faulty if not r.get("detected") and not r.get("false_alarm")],
+        "misisolated_runs": [{"index": r["index"], "fault_kind": r["fault_kind"],
+                              "fault_thruster": r["fault_thruster"], "isolated": r.get("isolated")}
+                             for r in detected if not r.get("correct_isolation")],
         "faulty_runs": len(faulty),
         "fault_free_runs": len(free),
         "detection_rate": _rate(len(detected), len(faulty)),
@@ -151,6 +157,17 @@ def summary_markdown(s: dict[str, Any], title: str = "Campaign summary") -> str:
             lines.append(f"| {kind} | {k['runs']} | {_pct(k['detection_rate'])} | "
                          f"{_pct(k['isolation_accuracy'])} | {_s(dd['median'])} / {_s(dd['max'])} | "
                          f"{_s(idl['median'])} / {_s(idl['max'])} |")
+    def size(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.3g} N"
+    if s["missed_runs"]:
+        lines += ["", "Missed faults (run: kind, thruster, fault size |T-bar - T_j(t_f-)|): "
+                  + ", ".join(f"{r['index']}: {r['fault_kind']} T{r['fault_thruster']} {size(r['fault_size'])}"
+                              for r in s["missed_runs"][:10])]
+    if s["misisolated_runs"]:
+        lines += ["", "Detected but isolated wrongly (run: true -> isolated): "
+                  + ", ".join(f"{r['index']}: T{r['fault_thruster']} -> "
+                              f"{'none' if not r['isolated'] else 'T' + str(r['isolated'])}"
+                              for r in s["misisolated_runs"][:10])]
     if s["failed_runs"]:
         lines += ["", "Failed runs: " + ", ".join(f"{r['index']} ({r['error']})" for r in s["failed_runs"][:10])]
     return "\n".join(lines) + "\n"

@@ -42,6 +42,8 @@ def test_rates_count_faulty_and_fault_free_runs_separately() -> None:
     assert s["isolation_accuracy"] == pytest.approx(3 / 5)   # runs 1, 4 and 7 (isolated T1 = true)
     assert s["isolation_accuracy_of_detected"] == pytest.approx(2 / 3)
     assert s["failed_runs"] == [{"index": 6, "error": "boom"}]
+    assert [r["index"] for r in s["missed_runs"]] == [3]
+    assert [(r["index"], r["isolated"]) for r in s["misisolated_runs"]] == [(2, 4)]
 
 
 def test_confusion_matrix_rows_true_columns_isolated_with_none() -> None:
@@ -69,6 +71,8 @@ def test_markdown_table_shows_the_numbers() -> None:
     assert "| false-alarm rate (fault-free runs) | 50.0 % |" in md
     assert "| **3** | 0 | 0 | 0 | 0 | 1 |" in md
     assert "0.40 s / 0.56 s / 0.60 s (3)" in md
+    assert "Missed faults (run: kind, thruster, fault size |T-bar - T_j(t_f-)|): 3: incipient T1 1e+03 N" in md
+    assert "isolated wrongly (run: true -> isolated): 2: T3 -> T4" in md
 
 
 def test_empty_campaign_has_no_rates_rather_than_zero() -> None:
