@@ -42,7 +42,14 @@ class LogRecord:
     instance: str | None
     status: int
     category: str | None
-    message: str | None
+    raw: str | None  # as passed: a printf format ('%%' for '%') with '##' for '#' (FMI 2.0 2.1.5)
+
+    @property
+    def message(self) -> str | None:
+        """The message as an importer shows it (no arguments are ever passed with it here)."""
+        if self.raw is None:
+            return None
+        return self.raw.replace("%%", "\0").replace("##", "#").replace("\0", "%")
 
 
 @dataclass

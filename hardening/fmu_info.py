@@ -37,6 +37,16 @@ class Var:
     causality: str
     variability: str
     start: str | None
+    initial: str | None = None
+    min: float | None = None
+    max: float | None = None
+
+
+def _num(x: object) -> float | None:
+    try:
+        return None if x is None else float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -103,7 +113,7 @@ def describe(fmu: Path, unpack_to: Path) -> FmuInfo:
         sources = list(iface.sourceFiles)
     variables = tuple(
         Var(v.name, int(v.valueReference), v.type, v.causality or "local", v.variability or "continuous",
-            None if v.start is None else str(v.start))
+            None if v.start is None else str(v.start), v.initial, _num(v.min), _num(v.max))
         for v in md.modelVariables)
     return FmuInfo(
         path=fmu, unpacked=unpack_to, model_name=md.modelName, guid=md.guid,

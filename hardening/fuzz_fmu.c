@@ -735,7 +735,8 @@ static void op_debug_logging(harness *h, reader *r, int slot)
         uint8_t sel = rd_u8(r);
         if (FMU_N_LOG_CATEGORIES > 0 && sel % 4 != 0) {
             cats[i] = fz_log_categories[sel % FMU_N_LOG_CATEGORIES];
-            mask |= 1u << (sel % FMU_N_LOG_CATEGORIES);
+            /* by convention (and as our modelDescriptions say) logAll switches everything */
+            mask |= strcmp(cats[i], "logAll") == 0 ? ~0u : 1u << (sel % FMU_N_LOG_CATEGORIES);
         } else {
             cats[i] = (sel & 0x10) ? NULL : "noSuchCategory%s";
             declared_only = 0;
