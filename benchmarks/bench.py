@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench.py [--plant build/ROVPlant.fmu] [--controller build/ROVController.fmu]
                                          [--sim-time-1ms 50] [--sim-time-10ms 150] [--repeats 3]
-                                         [--campaign-runs 12] [--json out.json]
+                                         [--campaign-runs 16] [--json out.json]
 
 Prints one Markdown table: microseconds per co-simulation step (one macro step: controller and
 plant each stepped once, their outputs exchanged and recorded) at h = 1 ms and 10 ms, for
@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-time-1ms", type=float, default=50.0, help="simulated seconds at h = 1 ms")
     ap.add_argument("--sim-time-10ms", type=float, default=150.0, help="simulated seconds at h = 10 ms")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--campaign-runs", type=int, default=12,
+    ap.add_argument("--campaign-runs", type=int, default=16,
                     help="runs of the shipped campaign timed per worker count")
     ap.add_argument("--skip-libcosim", action="store_true")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
@@ -285,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench: {f} not found (build: .venv/bin/python fmus/build.py --out build)", file=sys.stderr)
             return 2
     plant, ctrl = args.plant.resolve(), args.controller.resolve()
+    load0 = os.getloadavg()[0]
     from cosim.fastloop.build import cache_dir
     exe = build_cloop(cache_dir())
 
@@ -307,8 +308,13 @@ def main(argv: list[str] | None = None) -> int:
                 print("bench: warning: the compiled loop fell back to Python", file=sys.stderr)
 
     print(f"bench: campaign throughput ({args.campaign_runs} runs) ...", file=sys.stderr)
-    tp1, w1 = campaign_throughput(plant, ctrl, args.campaign_runs, 1)
-    tp2, w2 = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
+    tp1 = tp2 = 0.0
+    w1 = w2 = float("inf")
+    for _ in range(max(1, args.repeats - 1)):  # interleaved, best of: load from elsewhere only slows
+        t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 1)
+        tp1, w1 = max(tp1, t), min(w1, w)
+        t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
+        tp2, w2 = max(tp2, t), min(w2, w)
 
     rows = [("C loop: dlopen + direct fmi2 calls (the limit)", "c_loop"),
             ("rov-cosim master, compiled loop (default)", "master_compiled"),
@@ -335,7 +341,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Gauss-Seidel engines' final states bit-identical: "
           + ", ".join(f"{k}: {'yes' if v else 'NO ' + str(checks[k])}" for k, v in agree.items())
-          + f"; CPUs: {os.cpu_count()}, Python {sys.version.split()[0]}, fmpy {fmpy.__version__}")
+          + f"; CPUs: {os.cpu_count()}, load average during the run {load0:.2f} -> {os.getloadavg()[0]:.2f}, "
+          f"Python {sys.version.split()[0]}, fmpy {fmpy.__version__}")
     if args.json:
         args.json.write_text(json.dumps({"us_per_step": figures, "final_rows": checks,
                                          "campaign": {"runs": args.campaign_runs, "runs_per_s_1": tp1,
