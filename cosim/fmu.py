@@ -146,7 +146,11 @@ class FMUComponent(Component):
                 message: bytes | None) -> None:
         text = (message or b"").decode("utf-8", "replace")
         cat = (category or b"").decode("utf-8", "replace")
-        self.log.log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
+        # Route by the instance name the FMU passes: fmpy's variadic-formatting proxy keeps one
+        # Python callback per process, so with two FMUs this method may receive both FMUs' messages.
+        inst = (instance or b"").decode("utf-8", "replace") or self.name
+        log = self.log if inst == self.name else FMU_LOG.getChild(inst)
+        log.log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
 
     def _cleanup_files(self) -> None:
         if self._unzipdir:

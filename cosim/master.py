@@ -416,14 +416,18 @@ class Master:
         except FMUError as exc:
             error, stopped_in, n_done = exc, exc.instance, -1
         else:
-            ops = self._ops(blocks, R, source_row)
-            plan = StepPlan(start_time, step_size, R, I, ops)
-            self.backend.prepare(plan)
             n_done = 0
             try:
+                ops = self._ops(blocks, R, source_row)
+                plan = StepPlan(start_time, step_size, R, I, ops)
+                self.backend.prepare(plan)
+                log.info("initialized; stepping %d steps of %g s (%s, order %s, %s backend)", n_steps, step_size,
+                         self.exchange, ", ".join(self.order), self.backend.name)
                 self._loop(n_done, n_steps, chunk, progress, ops, start_time, step_size)
             except _Stop as stop:
                 n_done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
+            except KeyboardInterrupt as exc:  # before the first chunk started: nothing stepped yet
+                error, interrupted = exc, True
             else:
                 n_done = n_steps
             done = n_done
