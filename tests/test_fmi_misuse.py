@@ -360,3 +360,16 @@ def test_model_exchange_misuse(unzipped: Path) -> None:
         f.setReal([me.vr("T1")], [100.0])  # continuous inputs are fine in continuous-time mode
     finally:
         me.free()
+
+
+def test_a_step_that_would_go_non_finite_is_refused_and_keeps_the_last_state(inst: Instance) -> None:
+    # p1, p6 > 0 pass the check, but 1e-300 kg makes eq. (1) overflow within the first step
+    inst.init(p1=1e-300, p6=1e-300)
+    inst.set(T1=3000.0, T2=3000.0, T3=3000.0, T4=-3000.0)
+    msg = expect_error(inst.log, inst.fmu.doStep, 0.0, H, contains="non-finite state")
+    assert "t = 0" in msg
+    assert inst.get("x", "y", "phi", "x_dot", "y_dot", "phi_dot") == [0.0] * 6   # last good values
+    expect_error(inst.log, inst.fmu.doStep, 0.0, H, contains="illegal call sequence")  # Error state
+    inst.fmu.reset()
+    inst.init()
+    inst.fmu.doStep(0.0, H)

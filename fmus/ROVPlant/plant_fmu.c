@@ -96,14 +96,25 @@ static void plant_outputs(const void *model, void *vars, double t) {
     v->der_phi_dot = dz[5];
 }
 
+static const char *const state_names[ROV_PLANT_NZ] = {"x", "y", "phi", "x_dot", "y_dot", "phi_dot"};
+
 static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg, size_t msg_len) {
     rov_plant *m = (rov_plant *)model;
     const int was_latched = m->fault_latched;
     m->t = t; /* the importer's communication point (checked by the layer) is the time base */
     if (rov_plant_step(m, h) != 0) {
+        /* rov_plant_step keeps the old state; name the culprit if eq. (1) already overflows there */
+        double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ];
+        int i;
+        rov_plant_actual_thrust(m, t, T);
+        rov_plant_derivatives(&m->par, m->z, T, dz);
+        for (i = 0; i < ROV_PLANT_NZ && isfinite(dz[i]); i++) {}
         snprintf(msg, msg_len,
-                 "the state became non-finite (z = [%g, %g, %g, %g, %g, %g]); state left at t = %.17g",
-                 m->z[0], m->z[1], m->z[2], m->z[3], m->z[4], m->z[5], t);
+                 "the integration produced a non-finite state (%s%s%s); the state is kept at t = %.17g: "
+                 "x = %g, y = %g, phi = %g, x_dot = %g, y_dot = %g, phi_dot = %g",
+                 i < ROV_PLANT_NZ ? "der(" : "eq. (1) overflows within the step; check p1, p6, h_max",
+                 i < ROV_PLANT_NZ ? state_names[i] : "", i < ROV_PLANT_NZ ? ") is not finite" : "", t, m->z[0],
+                 m->z[1], m->z[2], m->z[3], m->z[4], m->z[5]);
         return -1;
     }
     if (!was_latched && m->fault_latched)
@@ -125,15 +136,13 @@ static void plant_set_states(void *model, const double *x) {
 }
 
 static int plant_derivatives(const void *model, double t, double *dx, char *msg, size_t msg_len) {
-    static const char *const names[ROV_PLANT_NZ] = {"der(x)", "der(y)", "der(phi)",
-                                                    "der(x_dot)", "der(y_dot)", "der(phi_dot)"};
     const rov_plant *m = (const rov_plant *)model;
     double T[ROV_PLANT_NT];
     rov_plant_actual_thrust(m, t, T);
     rov_plant_derivatives(&m->par, m->z, T, dx);
     for (int i = 0; i < ROV_PLANT_NZ; i++) {
         if (!isfinite(dx[i])) {
-            snprintf(msg, msg_len, "%s = %g is not finite", names[i], dx[i]);
+            snprintf(msg, msg_len, "der(%s) = %g is not finite", state_names[i], dx[i]);
             return -1;
         }
     }
