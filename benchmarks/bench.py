@@ -114,7 +114,7 @@ def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: in
 # ----------------------------------------------------------------------------- (a) our master
 
 def master(plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
-           backend: str) -> tuple[float, tuple[float, ...], str]:
+           backend: str, record_all: bool = False) -> tuple[float, tuple[float, ...], str]:
     from cosim.fmu import FMUComponent
     from cosim.master import Master
     from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
@@ -129,7 +129,8 @@ def master(plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
             else:
                 be = backend
             m = Master([p, c], ROV_CONNECTIONS, order=[CONTROLLER, PLANT],
-                       record={PLANT: PLANT_OUT, CONTROLLER: CTRL_OUT}, backend=be)
+                       record=None if record_all else {PLANT: PLANT_OUT, CONTROLLER: CTRL_OUT},
+                       backend=be)
             t0 = time.perf_counter()
             r = m.run(steps * h, h)
             wall = time.perf_counter() - t0
@@ -297,10 +298,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench: h = {label}, {steps} steps ...", file=sys.stderr)
             us_c, cs_c = c_loop(exe, plant, ctrl, h, steps, args.repeats, Path(tmp) / label.replace(" ", ""))
             us_mc, cs_mc, active = master(plant, ctrl, h, steps, args.repeats, "compiled")
+            us_ma, _, _ = master(plant, ctrl, h, steps, args.repeats, "compiled", record_all=True)
             us_mp, cs_mp, _ = master(plant, ctrl, h, steps, args.repeats, "python")
             us_nf, cs_nf = naive_fmpy(plant, ctrl, h, steps, args.repeats)
             us_lc = None if args.skip_libcosim else libcosim(plant, ctrl, h, steps, args.repeats)
-            figures[label] = {"c_loop": us_c, "master_compiled": us_mc, "master_python": us_mp,
+            figures[label] = {"c_loop": us_c, "master_compiled": us_mc, "master_compiled_all": us_ma,
+                              "master_python": us_mp,
                               "naive_fmpy": us_nf, "libcosim_pinned": us_lc}
             checks[label] = {"c_loop": cs_c, "master_compiled": cs_mc, "master_python": cs_mp,
                              "naive_fmpy": cs_nf}
@@ -316,8 +319,11 @@ def main(argv: list[str] | None = None) -> int:
         t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
         tp2, w2 = max(tp2, t), min(w2, w)
 
+    n_outputs = sum(v.causality == "output" for f in (plant, ctrl)
+                    for v in read_model_description(str(f)).modelVariables)
     rows = [("C loop: dlopen + direct fmi2 calls (the limit)", "c_loop"),
-            ("rov-cosim master, compiled loop (default)", "master_compiled"),
+            ("rov-cosim master, compiled loop (campaign default)", "master_compiled"),
+            (f"rov-cosim master, compiled loop, recording all {n_outputs} outputs", "master_compiled_all"),
             ("rov-cosim master, Python loop", "master_python"),
             ("naive fmpy loop (FMU2Slave.setReal/getReal, lists)", "naive_fmpy"),
             (f"libcosim 0.0.6 (libcosimpy), pinned to CPU {cpu_pin()}", "libcosim_pinned")]
