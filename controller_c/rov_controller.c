@@ -79,6 +79,7 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
 
     par->redundant_thruster = 1;
     par->T_redundant = 500.0;
+    par->reserved = 0;
 }
 
 int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
@@ -274,7 +275,7 @@ static void obs_predict(rov_ctrl *c, double h)
 }
 
 /* Solve the 3x3 system M x = b by Cramer's rule (M is a column subset of K: det = +-4). */
-static int solve3(const double M[3][3], const double b[3], double x[3])
+static int solve3(double M[3][3], const double b[3], double x[3])
 {
     const double det = M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) -
                        M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
@@ -508,6 +509,7 @@ void rov_ctrl_init(rov_ctrl *c, const rov_ctrl_params *par, double t0, const dou
     int i;
     memset(c, 0, sizeof *c);
     c->par = *par;
+    c->par.reserved = 0;
     c->L1 = 2.0 * par->obs_omega;
     c->L2 = par->obs_omega * par->obs_omega;
     c->t = t0;
@@ -533,9 +535,11 @@ static int all_finite(const double *v, int n)
 
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3])
 {
-    rov_ctrl n = *c; /* work on a copy: a non-finite result leaves c as it was */
+    rov_ctrl n; /* work on a copy: a non-finite result leaves c as it was */
     double nu[3];
     int i;
+    /* memcpy, not assignment: padding is copied too, so a state is byte-for-byte reproducible */
+    memcpy(&n, c, sizeof n);
 
     if (!(isfinite(t) && isfinite(h) && h > 0.0) || !all_finite(zp, 3) || !all_finite(zd, 3))
         return -1;
@@ -577,6 +581,6 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
         n.zd_prev[i] = zd[i];
     n.t = t + h;
     n.started = 1;
-    *c = n;
+    memcpy(c, &n, sizeof n);
     return 0;
 }

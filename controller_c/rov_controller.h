@@ -37,23 +37,23 @@ typedef struct {
     double h_comm_max; /* largest communication step accepted [s]: the observer correction and the
                           boundary layer are tuned for sampled operation up to this step */
 
-    int fdi_enabled;      /* detection + isolation on/off */
-    int reconfig_enabled; /* reconfiguration (16) after isolation on/off */
     double s_threshold[3]; /* detection thresholds on |s_i| [m/s, m/s, rad/s] (Prop. 7) */
     double t_arm;          /* |s_i| <= s_threshold_i / 2 for this long before detection is armed [s] */
     double iso_window_min; /* isolation collects at least this long after detection [s] */
     double iso_window_max; /* and decides at the latest after this long [s] */
     double iso_confidence_min; /* decide early once the confidence reaches this [-] */
 
-    int redundant_thruster; /* 1..4: held at T_redundant until a fault is isolated */
     double T_redundant;     /* [N] */
+    int redundant_thruster; /* 1..4: held at T_redundant until a fault is isolated */
+    int fdi_enabled;        /* detection + isolation on/off */
+    int reconfig_enabled;   /* reconfiguration (16) after isolation on/off */
+    int reserved;           /* 0; makes the struct padding-free, so instance bytes are all defined */
 } rov_ctrl_params;
 
 typedef struct {
     rov_ctrl_params par;
     double L1, L2; /* observer gains derived from obs_omega */
     double t;      /* time of the next expected step */
-    int started;   /* a step has been taken since init */
 
     /* observer: xi = w + L1 z_p, d_hat = w2 + L2 z_p; kept in predicted form between steps */
     double xi_pred[3], d_pred[3], zp_pred[3];
@@ -69,20 +69,22 @@ typedef struct {
     double sat_scale;            /* 1 = unsaturated; < 1: the demanded force was scaled down */
 
     /* detection / isolation / reconfiguration */
-    int armed;
     double t_sliding_since; /* < 0: not sliding */
-    int fault_detected;
     double t_detect, t_isolate; /* -1 until they happen */
-    int fault_thruster;         /* 0 until isolated */
     double fault_estimate;      /* estimated actual thrust of the isolated thruster [N] */
     double isolation_confidence; /* 1 - J_best / J_second_best [-] */
     double J[ROV_CTRL_NT];
-    int n_iso;
     double d_lp[3];                      /* low-passed d_hat, snapshots kept for the baseline */
     double hist[ROV_CTRL_HIST][3];
-    int hist_count, hist_next;
     double t_hist;
     double d_base[3]; /* pre-fault disturbance estimate (uncertainty baseline) */
+    /* ints together (an even number): no padding, so instance bytes are all defined */
+    int started;      /* a step has been taken since init */
+    int armed;        /* detection armed: sliding established (Assumption 5) */
+    int fault_detected;
+    int fault_thruster; /* 0 until isolated */
+    int n_iso;
+    int hist_count, hist_next;
     int reconfigured;
 } rov_ctrl;
 
