@@ -255,6 +255,7 @@ def _pack(a: argparse.Namespace) -> int:
                      "components, connections and parameter values of an SSP archive.")
 def _configure_info(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs in build/)")
+    p.add_argument("--markdown", action="store_true", help="FMU variables as a Markdown table (for documentation)")
     return _info
 
 
@@ -274,6 +275,9 @@ def _info(a: argparse.Namespace) -> int:
                 print(f"  {conn}")
             continue
         md = load_model_description(f, validate=False)
+        if a.markdown:
+            print(_markdown_table(md))
+            continue
         de = md.defaultExperiment
         print(f"{f}: {md.modelName}, FMI {md.fmiVersion}, guid {md.guid}")
         if de:
@@ -283,6 +287,20 @@ def _info(a: argparse.Namespace) -> int:
             unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
             print(f"  {v.name:18} {v.causality:12} {v.variability:12} {v.type:8} {str(v.start or ''):>12} {unit}")
     return EXIT_OK
+
+
+def _markdown_table(md) -> str:
+    rows = [f"**{md.modelName}** (FMI {md.fmiVersion} Co-Simulation, modelIdentifier `{md.coSimulation.modelIdentifier}`)", "",
+            "| name | causality | variability | type | start | unit | description |", "|---|---|---|---|---|---|---|"]
+    order = {"input": 0, "output": 1, "parameter": 2}
+    for v in sorted(md.modelVariables, key=lambda v: order.get(v.causality, 3)):
+        if v.causality not in order:
+            continue
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else "") or ""
+        desc = (v.description or "").replace("|", "\\|")
+        rows.append(f"| `{v.name}` | {v.causality} | {v.variability} | {v.type} | {v.start if v.start is not None else ''} "
+                    f"| {unit} | {desc} |")
+    return "\n".join(rows) + "\n"
 
 
 # ---------------------------------------------------------------------- main
