@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -47,55 +47,71 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
         plt.close(fig)
         paths.append(p)
 
-    # Fig. 2: outputs
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, (var, ref, unit, scale) in zip(axs, [("x", set_point[0], "m", 1.0), ("y", set_point[1], "m", 1.0),
-                                                  ("phi", set_point[2], "deg", 180 / math.pi)]):
+    zoom = None
+    if t_fault is not None and len(t) and t[0] < t_fault < t[-1]:
+        zoom = (max(t[0], t_fault - 2.0), min(t[-1], t_fault + 10.0))
+
+    def figure(n: int, height: float, panel: Callable[[Any, int], None], ylabel: Callable[[int], str],
+               name: str, legend_loc: str) -> None:
+        ncols = 2 if zoom else 1
+        fig, axs = plt.subplots(n, ncols, figsize=(11 if zoom else 8, height), sharex="col", squeeze=False,
+                                gridspec_kw={"width_ratios": [2, 1]} if zoom else None)
+        for i in range(n):
+            for j in range(ncols):
+                ax = axs[i][j]
+                panel(ax, i)
+                _mark(ax, t_fault, t_detect)
+                ax.grid(alpha=0.3)
+                if j == 0:
+                    ax.set_ylabel(ylabel(i))
+                    ax.legend(loc=legend_loc, fontsize=8)
+                else:
+                    ax.set_xlim(*zoom)
+                    lo, hi = np.searchsorted(t, zoom)
+                    ys = [ln.get_ydata()[lo:hi] for ln in ax.get_lines() if len(ln.get_ydata()) == len(t)]
+                    if ys:
+                        y = np.concatenate(ys)
+                        y = y[np.isfinite(y)]
+                        if y.size:
+                            pad = 0.05 * (float(y.max() - y.min()) or 1.0)
+                            ax.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
+        axs[-1][0].set_xlabel("time [s]")
+        if zoom:
+            axs[0][1].set_title(f"around the fault ({zoom[0]:g}-{zoom[1]:g} s)", fontsize=9)
+            axs[-1][1].set_xlabel("time [s]")
+        save(fig, name)
+
+    refs = [("x", set_point[0], "m", 1.0), ("y", set_point[1], "m", 1.0), ("phi", set_point[2], "deg", 180 / math.pi)]
+
+    def outputs(ax, i: int) -> None:
+        var, ref, unit, scale = refs[i]
         if f"plant.{var}" in c:
             ax.plot(t, c[f"plant.{var}"] * scale, label=var)
         ax.axhline(ref * scale, color="k", lw=0.8, ls="--", label=f"{var}_ref")
-        _mark(ax, t_fault, t_detect)
-        ax.set_ylabel(f"{var} [{unit}]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig2_outputs.png")
 
-    # Fig. 3: thrusters
-    fig, axs = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-    for j, ax in enumerate(axs, start=1):
+    figure(3, 7, outputs, lambda i: f"{refs[i][0]} [{refs[i][2]}]", "fig2_outputs.png", "lower right")
+
+    def thrusters(ax, i: int) -> None:
+        j = i + 1
         if f"controller.T{j}" in c:
             ax.plot(t, c[f"controller.T{j}"], label=f"T{j} commanded")
         if f"plant.T{j}_actual" in c:
             ax.plot(t, c[f"plant.T{j}_actual"], lw=0.9, ls="--", label=f"T{j} actual")
-        _mark(ax, t_fault, t_detect)
-        ax.set_ylabel(f"T{j} [N]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig3_thrusters.png")
 
-    # Fig. 4: observation errors
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for k, (ax, v, unit) in enumerate(zip(axs, ("x_dot", "y_dot", "phi_dot"), ("m/s", "m/s", "rad/s")), start=1):
+    figure(4, 8, thrusters, lambda i: f"T{i + 1} [N]", "fig3_thrusters.png", "upper right")
+
+    vel = (("x_dot", "m/s"), ("y_dot", "m/s"), ("phi_dot", "rad/s"))
+
+    def obs_errors(ax, i: int) -> None:
+        v, k = vel[i][0], i + 1
         if f"plant.{v}" in c and f"controller.xi{k}" in c:
             ax.plot(t, c[f"plant.{v}"] - c[f"controller.xi{k}"], label=f"e{k} = {v} - xi{k}")
-        _mark(ax, t_fault, t_detect)
-        ax.set_ylabel(f"e{k} [{unit}]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig4_observation_errors.png")
 
-    # Fig. 5: sliding surfaces
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for k, ax in enumerate(axs, start=1):
-        if f"controller.s{k}" in c:
-            ax.plot(t, c[f"controller.s{k}"], label=f"s{k}")
-        _mark(ax, t_fault, t_detect)
-        ax.set_ylabel(f"s{k}")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    save(fig, "fig5_sliding_surfaces.png")
+    figure(3, 7, obs_errors, lambda i: f"e{i + 1} [{vel[i][1]}]", "fig4_observation_errors.png", "upper right")
+
+    def surfaces(ax, i: int) -> None:
+        if f"controller.s{i + 1}" in c:
+            ax.plot(t, c[f"controller.s{i + 1}"], label=f"s{i + 1}")
+
+    figure(3, 7, surfaces, lambda i: f"s{i + 1}", "fig5_sliding_surfaces.png", "upper right")
     return paths
