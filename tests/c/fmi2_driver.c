@@ -1,11 +1,13 @@
 /*
  * A minimal FMI 2.0 importer for memory checking (valgrind / sanitizers): loads an FMU binary with
- * dlopen and drives it through the standard API only.  tests/test_fmi_memcheck.py writes
- * driver_config.h (GUID and value references, from modelDescription.xml) and compiles this file.
+ * dlopen and drives it through the standard API only, for any FMU of this repository.
+ * tests/test_fmi_memcheck.py writes driver_config.h from modelDescription.xml (GUID, Real input and
+ * output value references, whether Model Exchange is offered, the parameters to set) and compiles
+ * this file.
  *
  *   fmi2_driver <binary.so> <resource-uri> cycles <n>      n instantiate/use/free cycles, incl.
  *                                                           error paths and FMU state round trips
- *   fmi2_driver <binary.so> <resource-uri> run <t_end> <h> one Co-Simulation run, paper scenario
+ *   fmi2_driver <binary.so> <resource-uri> run <t_end> <h> one Co-Simulation run, inputs RUN_INPUTS
  *
  * Exit status 0 if every call returned what the standard and our contract say, 2 otherwise.
  */
@@ -96,23 +98,26 @@ static void load_api(void *lib, api *a) {
 #undef L
 }
 
-static const fmi2ValueReference vr_in[4] = {VR_T1, VR_T2, VR_T3, VR_T4};
-static const fmi2ValueReference vr_out[6] = {VR_x, VR_y, VR_phi, VR_x_dot, VR_y_dot, VR_phi_dot};
+static const fmi2ValueReference vr_in[N_IN] = IN_VRS;
+static const double run_inputs[N_IN] = RUN_INPUTS;
+static const fmi2ValueReference vr_out[N_OUT] = OUT_VRS;
 
-static void set_fault(const api *a, fmi2Component c, int thruster, int type, double t_fault, double value) {
-    const fmi2ValueReference vi[2] = {VR_fault_thruster, VR_fault_type};
-    const fmi2Integer iv[2] = {thruster, type};
-    const fmi2ValueReference vr[3] = {VR_fault_time, VR_fault_value, VR_fault_tau};
-    const fmi2Real rv[3] = {t_fault, value, 0.5};
-    EXPECT(a->SetInteger(c, vi, 2, iv) == fmi2OK, "SetInteger fault");
-    EXPECT(a->SetReal(c, vr, 3, rv) == fmi2OK, "SetReal fault");
+/* Parameters of the configuration (e.g. a fault to inject); `variant` selects one of two sets
+ * (the full run uses set A, the cycles alternate). */
+static void set_params(const api *a, fmi2Component c, int variant) {
+    static const fmi2ValueReference vi[N_PAR_INT + 1] = PAR_INT_VRS;
+    static const fmi2Integer iv[2][N_PAR_INT + 1] = {PAR_INT_A, PAR_INT_B};
+    static const fmi2ValueReference vr[N_PAR_REAL + 1] = PAR_REAL_VRS;
+    static const fmi2Real rv[2][N_PAR_REAL + 1] = {PAR_REAL_A, PAR_REAL_B};
+    EXPECT(a->SetInteger(c, vi, N_PAR_INT, iv[variant & 1]) == fmi2OK, "SetInteger parameters");
+    EXPECT(a->SetReal(c, vr, N_PAR_REAL, rv[variant & 1]) == fmi2OK, "SetReal parameters");
 }
 
 static void one_cycle(const api *a, const fmi2CallbackFunctions *cb, const char *uri, long k) {
-    const int me = (k % 4) == 3;
+    const int me = HAS_ME && (k % 4) == 3;
     fmi2Component c = a->Instantiate("cycle", me ? fmi2ModelExchange : fmi2CoSimulation, FMU_GUID, uri, cb,
                                      fmi2False, (k % 2) ? fmi2True : fmi2False);
-    double u[4] = {100.0 + k, -200.0, 300.0, 400.0}, y[6];
+    double u[N_IN], y[N_OUT];
     fmi2FMUstate s = NULL, s2 = NULL;
     size_t n = 0;
     fmi2Byte *bytes;
@@ -124,27 +129,28 @@ static void one_cycle(const api *a, const fmi2CallbackFunctions *cb, const char 
     }
     EXPECT(a->SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, NAN) == fmi2OK, "SetupExperiment");
     EXPECT(a->EnterInitializationMode(c) == fmi2OK, "EnterInitializationMode");
-    set_fault(a, c, 1 + (int)(k % 4), 1 + (int)(k % 2), 0.015, 0.0);
+    set_params(a, c, (int)k);
     EXPECT(a->ExitInitializationMode(c) == fmi2OK, "ExitInitializationMode");
-    EXPECT(a->SetReal(c, vr_in, 4, u) == fmi2OK, "SetReal inputs");
+    for (int i = 0; i < N_IN; i++) u[i] = run_inputs[i] * (1.0 + 1e-3 * (double)(k % 7));
+    EXPECT(a->SetReal(c, vr_in, N_IN, u) == fmi2OK, "SetReal inputs");
     if (me) {
         fmi2EventInfo ev;
-        double x[6], dx[6];
+        double x[N_STATES + 1], dx[N_STATES + 1];
         EXPECT(a->NewDiscreteStates(c, &ev) == fmi2OK, "NewDiscreteStates");
         EXPECT(a->EnterContinuousTimeMode(c) == fmi2OK, "EnterContinuousTimeMode");
-        EXPECT(a->GetContinuousStates(c, x, 6) == fmi2OK, "GetContinuousStates");
-        EXPECT(a->GetDerivatives(c, dx, 6) == fmi2OK, "GetDerivatives");
-        for (int i = 0; i < 6; i++) x[i] += 0.01 * dx[i];
+        EXPECT(a->GetContinuousStates(c, x, N_STATES) == fmi2OK, "GetContinuousStates");
+        EXPECT(a->GetDerivatives(c, dx, N_STATES) == fmi2OK, "GetDerivatives");
+        for (int i = 0; i < N_STATES; i++) x[i] += 0.01 * dx[i];
         EXPECT(a->SetTime(c, 0.01) == fmi2OK, "SetTime");
-        EXPECT(a->SetContinuousStates(c, x, 6) == fmi2OK, "SetContinuousStates");
+        EXPECT(a->SetContinuousStates(c, x, N_STATES) == fmi2OK, "SetContinuousStates");
     } else {
         for (int i = 0; i < 3; i++) EXPECT(a->DoStep(c, 0.01 * i, 0.01, fmi2True) == fmi2OK, "DoStep");
         EXPECT(a->DoStep(c, 7.0, 0.01, fmi2True) == fmi2Error, "DoStep at a wrong time is refused");
         EXPECT(a->DoStep(c, 0.03, -1.0, fmi2True) == fmi2Error, "DoStep with h < 0 is refused");
     }
-    u[1] = NAN;
-    EXPECT(a->SetReal(c, vr_in, 4, u) == fmi2Error, "NaN input is refused");
-    EXPECT(a->GetReal(c, vr_out, 6, y) == fmi2OK, "GetReal outputs");
+    u[N_IN - 1] = NAN;
+    EXPECT(a->SetReal(c, vr_in, N_IN, u) == fmi2Error, "NaN input is refused");
+    EXPECT(a->GetReal(c, vr_out, N_OUT, y) == fmi2OK, "GetReal outputs");
     /* FMU state: get, serialize, deserialize, set, free both */
     EXPECT(a->GetFMUstate(c, &s) == fmi2OK, "GetFMUstate");
     EXPECT(a->SerializedFMUstateSize(c, s, &n) == fmi2OK && n > 0, "SerializedFMUstateSize");
@@ -181,37 +187,32 @@ static int cycles(const api *a, const char *uri, long n) {
     return failures == 0 ? 0 : 2;
 }
 
-/* DESIGN.md section 6 loop without a controller: constant commands, T2 stuck at 2000 N at 70 s. */
+/* One long Co-Simulation run with the inputs held at RUN_INPUTS. */
 static int full_run(const api *a, const char *uri, double t_end, double h) {
     log_counts counts = {0, 0};
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, &counts};
     fmi2Component c = a->Instantiate("run", fmi2CoSimulation, FMU_GUID, uri, &cb, fmi2False, fmi2False);
-    const double u[4] = {500.0, 100.0, 120.0, 600.0};
     const long n = (long)floor(t_end / h + 0.5);
-    double y[6];
-    fmi2Boolean fault = fmi2False;
-    const fmi2ValueReference vr_fa = VR_fault_active;
+    double y[N_OUT];
     EXPECT(c != NULL, "Instantiate");
     if (c == NULL) return 2;
     EXPECT(a->SetupExperiment(c, fmi2True, 1e-6, 0.0, fmi2True, t_end) == fmi2OK, "SetupExperiment");
     EXPECT(a->EnterInitializationMode(c) == fmi2OK, "EnterInitializationMode");
-    set_fault(a, c, 2, 1, 70.0, 2000.0);
+    set_params(a, c, 0);
     EXPECT(a->ExitInitializationMode(c) == fmi2OK, "ExitInitializationMode");
     for (long k = 0; k < n; k++) {
-        EXPECT(a->SetReal(c, vr_in, 4, u) == fmi2OK, "SetReal");
+        EXPECT(a->SetReal(c, vr_in, N_IN, run_inputs) == fmi2OK, "SetReal");
         if (a->DoStep(c, k * h, h, fmi2True) != fmi2OK) {
             fprintf(stderr, "driver: DoStep failed at step %ld\n", k);
             failures++;
             break;
         }
     }
-    EXPECT(a->GetReal(c, vr_out, 6, y) == fmi2OK, "GetReal");
-    EXPECT(a->GetBoolean(c, &vr_fa, 1, &fault) == fmi2OK && fault, "fault active at the end");
-    for (int i = 0; i < 6; i++) EXPECT(isfinite(y[i]), "finite outputs");
+    EXPECT(a->GetReal(c, vr_out, N_OUT, y) == fmi2OK, "GetReal");
+    for (int i = 0; i < N_OUT; i++) EXPECT(isfinite(y[i]), "finite outputs");
     EXPECT(a->Terminate(c) == fmi2OK, "Terminate");
     a->FreeInstance(c);
-    printf("run steps %ld x %.17g y %.17g phi %.17g errors %ld failures %d\n", n, y[0], y[1], y[2], counts.errors,
-           failures);
+    printf("run steps %ld first output %.17g errors %ld failures %d\n", n, y[0], counts.errors, failures);
     return failures == 0 ? 0 : 2;
 }
 
