@@ -15,7 +15,6 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.logging import addLoggerProxy
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build"
@@ -54,13 +53,17 @@ class LogRecord:
 
 @dataclass
 class LogCapture:
-    """fmi2CallbackFunctions whose logger appends to `records` (fmpy's C proxy formats varargs)."""
+    """fmi2CallbackFunctions whose logger appends to `records`.
+
+    fmpy's addLoggerProxy is not used: it keeps ONE global Python logger, so messages of several
+    instances would end up in the last capture.  Our FMUs pass fully formatted messages with '%'
+    and '#' doubled (the logger must treat the message as a format string), undone here."""
     records: list[LogRecord] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         def logger(env: Any, instance: bytes | None, status: int, category: bytes | None, message: bytes | None) -> None:
-            self.records.append(LogRecord(status, (category or b"").decode(), (message or b"").decode(),
-                                          (instance or b"").decode()))
+            text = (message or b"").decode().replace("%%", "%").replace("##", "#")
+            self.records.append(LogRecord(status, (category or b"").decode(), text, (instance or b"").decode()))
 
         # kept as attributes: ctypes callbacks must outlive every call into the FMU
         self._logger = fmi2CallbackLoggerTYPE(logger)
@@ -70,7 +73,6 @@ class LogCapture:
         self.callbacks.logger = self._logger
         self.callbacks.allocateMemory = self._alloc
         self.callbacks.freeMemory = self._free
-        addLoggerProxy(ctypes.byref(self.callbacks))
 
     def errors(self) -> list[str]:
         return [r.message for r in self.records if r.status >= FMI_ERROR]

@@ -1,0 +1,282 @@
+"""FMI 2.0 contract of every FMU built from fmus/*/variables.toml, derived from its
+modelDescription.xml alone: instantiation refusals, set permissions for every variable, NaN/Inf on
+every Real input, call sequence, communication points, FMU state (get/set, serialize, another
+process), reset, independent instances, logging.  Model-specific cases: test_fmi_misuse.py and
+test_fmi_state.py (plant), the controller's own tests."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
+
+from fmi_support import DECLARED_CATEGORIES, ROOT, Instance, LogCapture, expect_error, extract, fmu_path
+
+sys.path.insert(0, str(ROOT / "fmus"))
+import fmuspec  # noqa: E402
+
+MODELS = [p.parent.name for p in fmuspec.find_specs(ROOT / "fmus")]
+N_STEPS, SNAP = 60, 20
+
+
+@pytest.fixture(scope="module", params=MODELS)
+def unzipped(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return extract(fmu_path(request.param), tmp_path_factory.mktemp(f"conf-{request.param}") / "fmu")
+
+
+@pytest.fixture
+def inst(unzipped: Path):
+    i = Instance(unzipped, name="conf")
+    yield i
+    i.free()
+
+
+def step_size(inst: Instance) -> float:
+    return float(inst.md.defaultExperiment.stepSize)
+
+
+def real_inputs(inst: Instance) -> list:
+    return [v for v in inst.md.modelVariables if v.causality == "input" and v.type == "Real"]
+
+
+def drive(inst: Instance, k0: int, k1: int) -> np.ndarray:
+    """Steps k0..k1 with inputs varying around their start values; all Real outputs after each."""
+    h = step_size(inst)
+    ins = real_inputs(inst)
+    vr_in = [v.valueReference for v in ins]
+    vr_out = [v.valueReference for v in inst.md.modelVariables if v.causality == "output" and v.type == "Real"]
+    rows = []
+    for k in range(k0, k1):
+        u = [float(v.start) + 0.05 * math.sin(0.3 * k + i) * max(1.0, abs(float(v.start)))
+             for i, v in enumerate(ins)]
+        if vr_in:
+            inst.fmu.setReal(vr_in, u)
+        inst.fmu.doStep(k * h, h)
+        rows.append(inst.fmu.getReal(vr_out))
+    return np.array(rows)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+# ---- instantiation ----------------------------------------------------------------------------
+
+def test_instantiate_refusals_return_null_with_a_message(unzipped: Path) -> None:
+    md = read_model_description(str(unzipped))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="raw")
+    log = LogCapture()
+    cb = ctypes.byref(log.callbacks)
+    uri = (unzipped / "resources").as_uri().encode()
+    try:
+        cases = [(b"i", fmi2CoSimulation, b"{not-the-guid}", "GUID"), (b"i", fmi2CoSimulation, None, "GUID"),
+                 (None, fmi2CoSimulation, md.guid.encode(), "instanceName"),
+                 (b"", fmi2CoSimulation, md.guid.encode(), "instanceName"),
+                 (b"i", 42, md.guid.encode(), "fmuType 42")]
+        if md.modelExchange is None:
+            cases.append((b"i", 0, md.guid.encode(), "fmuType 0"))
+        for name, kind, guid, expect in cases:
+            log.clear()
+            assert fmu.fmi2Instantiate(name, kind, guid, uri, cb, 0, 0) is None
+            assert any(expect in m for m in log.errors()), (expect, log.text())
+        assert fmu.fmi2Instantiate(b"i", fmi2CoSimulation, md.guid.encode(), uri, None, 0, 0) is None
+        c = fmu.fmi2Instantiate(b"i", fmi2CoSimulation, md.guid.encode(), b"file:////tmp/with%20space/", cb, 0, 1)
+        assert c is not None
+        assert any("resources at '/tmp/with space/'" in r.message for r in log.records), log.text()
+        fmu.fmi2FreeInstance(c)
+    finally:
+        fmu.freeLibrary()
+
+
+# ---- values -------------------------------------------------------------------------------------
+
+def test_every_real_input_refuses_nan_and_inf_by_name(inst: Instance) -> None:
+    inst.init()
+    for v in real_inputs(inst):
+        before = inst.get1(v.name)
+        for bad in (math.nan, math.inf, -math.inf):
+            msg = expect_error(inst.log, inst.fmu.setReal, [v.valueReference], [bad])
+            assert v.name in msg and "non-finite" in msg, msg
+        assert inst.get1(v.name) == before
+    inst.fmu.doStep(0.0, step_size(inst))
+
+
+def test_set_permissions_of_every_variable(inst: Instance) -> None:
+    setters = {"Real": inst.fmu.setReal, "Integer": inst.fmu.setInteger, "Boolean": inst.fmu.setBoolean}
+
+    def value_of(v):
+        return {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1")}[v.type](v.start) \
+            if v.start is not None else {"Real": 0.0, "Integer": 0, "Boolean": False}[v.type]
+
+    inst.fmu.setupExperiment(startTime=0.0)
+    for v in inst.md.modelVariables:   # Instantiated: parameters and inputs yes, calculated no
+        if v.causality in ("output", "local", "calculatedParameter") and v.initial in (None, "calculated"):
+            expect_error(inst.log, setters[v.type], [v.valueReference], [value_of(v)], contains=v.name)
+        elif v.causality in ("parameter", "input"):
+            setters[v.type]([v.valueReference], [value_of(v)])
+    inst.fmu.enterInitializationMode()
+    inst.fmu.exitInitializationMode()
+    for v in inst.md.modelVariables:   # after initialization: inputs and tunable parameters only
+        settable = v.causality == "input" or (v.causality == "parameter" and v.variability == "tunable")
+        if settable:
+            setters[v.type]([v.valueReference], [value_of(v)])
+        else:
+            expect_error(inst.log, setters[v.type], [v.valueReference], [value_of(v)], contains=v.name)
+    inst.fmu.doStep(0.0, step_size(inst))
+
+
+def test_declared_ranges_are_enforced(inst: Instance) -> None:
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    checked = 0
+    for v in inst.md.modelVariables:
+        if v.causality != "parameter" or v.type not in ("Real", "Integer"):
+            continue
+        setter = inst.fmu.setReal if v.type == "Real" else inst.fmu.setInteger
+        for bound, delta in ((v.max, 1), (v.min, -1)):
+            if bound is not None:
+                bad = float(bound) + delta if v.type == "Real" else int(bound) + delta
+                expect_error(inst.log, setter, [v.valueReference], [bad], contains="outside its declared range")
+                checked += 1
+    inst.fmu.exitInitializationMode()
+    if checked == 0:
+        pytest.skip("no parameter declares min/max")
+
+
+# ---- call sequence and stepping -----------------------------------------------------------------
+
+def test_call_sequence_is_enforced(inst: Instance) -> None:
+    f, log, h = inst.fmu, inst.log, step_size(inst)
+    expect_error(log, f.doStep, 0.0, h, contains="illegal call sequence")
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    expect_error(log, f.enterInitializationMode, contains="illegal call sequence")
+    f.exitInitializationMode()
+    f.doStep(0.0, h)
+    f.terminate()
+    expect_error(log, f.terminate, contains="illegal call sequence")
+    expect_error(log, f.doStep, h, h, contains="illegal call sequence")
+    f.reset()
+    inst.init()
+    f.doStep(0.0, h)   # the fixture frees without terminate
+
+
+def test_communication_points(inst: Instance) -> None:
+    inst.init()
+    h = step_size(inst)
+    t = 0.0
+    for _ in range(3):
+        inst.fmu.doStep(t, h)
+        t += h                                   # accumulated: off from 3*h by an ulp or so
+    inst.fmu.doStep(3 * h, h)                    # the exact value is accepted as well
+    for bad_h in (0.0, -h, math.nan):
+        expect_error(inst.log, inst.fmu.doStep, 4 * h, bad_h, contains="communicationStepSize")
+    expect_error(inst.log, inst.fmu.doStep, 5 * h, h, contains="does not match the FMU time")
+    expect_error(inst.log, inst.fmu.doStep, 3 * h, h, contains="does not match the FMU time")
+    inst.fmu.doStep(4 * h, h)
+
+
+# ---- state, reset, instances --------------------------------------------------------------------
+
+def test_fmu_state_and_serialization_continue_bit_identically(inst: Instance, unzipped: Path,
+                                                              tmp_path: Path) -> None:
+    inst.init()
+    drive(inst, 0, SNAP)
+    state = inst.fmu.getFMUstate()
+    data = inst.fmu.serializeFMUstate(state)
+    want = drive(inst, SNAP, N_STEPS)
+    inst.fmu.setFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    assert _same(drive(inst, SNAP, N_STEPS), want)
+    restored = inst.fmu.deSerializeFMUstate(data)
+    inst.fmu.setFMUstate(restored)
+    inst.fmu.freeFMUstate(restored)
+    assert _same(drive(inst, SNAP, N_STEPS), want)
+    (tmp_path / "state.bin").write_bytes(data)
+    script = textwrap.dedent(f"""
+        import sys
+        import numpy as np
+        from pathlib import Path
+        sys.path.insert(0, {str(ROOT / 'tests')!r})
+        from fmi_support import Instance
+        from test_fmi_conformance import drive
+        inst = Instance(Path({str(unzipped)!r}), name="elsewhere", logging_on=False)
+        inst.init()
+        s = inst.fmu.deSerializeFMUstate(Path({str(tmp_path / 'state.bin')!r}).read_bytes())
+        inst.fmu.setFMUstate(s)
+        inst.fmu.freeFMUstate(s)
+        np.save({str(tmp_path / 'out.npy')!r}, drive(inst, {SNAP}, {N_STEPS}))
+        inst.free()
+    """)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert _same(np.load(tmp_path / "out.npy"), want)
+
+
+def test_reset_restores_start_values_and_time(inst: Instance, unzipped: Path) -> None:
+    fresh = Instance(unzipped, name="fresh", logging_on=False)
+    try:
+        fresh.init()
+        want = drive(fresh, 0, 30)
+    finally:
+        fresh.free()
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    for v in inst.md.modelVariables:            # move every tunable/fixed Real parameter a little
+        if v.causality == "parameter" and v.type == "Real" and v.start is not None and float(v.start) != 0.0:
+            if v.max is None or float(v.start) * 1.01 <= float(v.max):
+                inst.fmu.setReal([v.valueReference], [float(v.start) * 1.01])
+    inst.fmu.exitInitializationMode()
+    drive(inst, 0, 40)
+    inst.fmu.reset()
+    inst.init()
+    assert _same(drive(inst, 0, 30), want)
+
+
+def test_two_interleaved_instances_equal_their_solo_runs(unzipped: Path) -> None:
+    solo = Instance(unzipped, name="solo", logging_on=False)
+    try:
+        solo.init()
+        want = drive(solo, 0, 30)
+    finally:
+        solo.free()
+    a = Instance(unzipped, name="a", logging_on=False)
+    b = Instance(unzipped, name="b", logging_on=False)
+    try:
+        a.init()
+        b.init()
+        b.fmu.doStep(0.0, step_size(b))          # b one step ahead all the time
+        rows = []
+        for k in range(30):
+            rows.append(drive(a, k, k + 1)[0])
+            drive(b, k + 1, k + 2)
+        assert _same(np.array(rows), want)
+    finally:
+        a.free()
+        b.free()
+
+
+def test_logging_uses_declared_categories_and_honours_logging_off(unzipped: Path) -> None:
+    on = Instance(unzipped, name="on", logging_on=True)
+    off = Instance(unzipped, name="off", logging_on=False)
+    try:
+        for i in (on, off):
+            i.init()
+            drive(i, 0, 5)
+            with pytest.raises(Exception):
+                i.fmu.doStep(1e6, step_size(i))
+        assert on.log.records and {r.category for r in on.log.records} <= DECLARED_CATEGORIES
+        assert {r.instance for r in on.log.records} == {"on"}
+        assert off.log.records and all(r.status >= 3 for r in off.log.records)
+    finally:
+        on.free()
+        off.free()
