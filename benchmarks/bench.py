@@ -18,7 +18,9 @@ plant each stepped once, their outputs exchanged and recorded) at h = 1 ms and 1
   scheduler noise rather than libcosim;
 
 each with its ratio to the C loop; and the campaign throughput (runs/s of the shipped campaign's
-runs, worker pool started before timing) with 1 and 2 workers and the speed-up.
+runs, worker pool started before timing) with 1 and 2 workers and the speed-up, next to the speed-up
+a pure CPU-bound Python loop gets from 2 processes at the same time: on a shared machine (other
+jobs, shared vCPUs) that reference says what parallelism was there to be had.
 
 Every engine records the seven connected variables (x, y, phi, T1..T4) every step.  Times are the
 best of --repeats runs of the stepping loop alone (instantiation and initialisation excluded,
@@ -266,6 +268,31 @@ def campaign_throughput(plant: Path, ctrl: Path, runs: int, workers: int) -> tup
     return runs / wall, wall
 
 
+def _burn(_: int) -> float:
+    t = time.perf_counter()
+    s = 0
+    for i in range(3_000_000):
+        s += i
+    return time.perf_counter() - t
+
+
+def machine_parallelism() -> float:
+    """Speed-up a pure CPU-bound task gets from 2 processes right now: what the machine gives
+    (other load, shared or hyper-threaded vCPUs), against which the campaign speed-up is judged."""
+    from cosim.executors import LocalExecutor
+    with LocalExecutor(2) as ex:
+        ex.warm_up()
+        list(ex.map_unordered(_burn, range(2)))
+        t0 = time.perf_counter()
+        for _ in range(4):
+            _burn(0)
+        serial = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        list(ex.map_unordered(_burn, range(8)))
+        parallel = time.perf_counter() - t0
+    return serial * 2 / parallel
+
+
 # ----------------------------------------------------------------------------- main
 
 def main(argv: list[str] | None = None) -> int:
@@ -318,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         tp1, w1 = max(tp1, t), min(w1, w)
         t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
         tp2, w2 = max(tp2, t), min(w2, w)
+    par = machine_parallelism()
 
     n_outputs = sum(v.causality == "output" for f in (plant, ctrl)
                     for v in read_model_description(str(f)).modelVariables)
@@ -343,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {a} | {ar} | {b} | {br} |")
     print(f"| campaign throughput, 1 worker [runs/s, h = 10 ms, {args.campaign_runs} runs] | | | {tp1:.2f} | |")
     print(f"| campaign throughput, 2 workers [runs/s] | | | {tp2:.2f} | speed-up {tp2 / tp1:.2f}x |")
+    print(f"| reference: a pure-Python CPU loop on 2 processes vs 1, measured now (what this machine gives) | | | | "
+          f"speed-up {par:.2f}x |")
     agree = {label: len({v for v in checks[label].values()}) == 1 for label in checks}
     print()
     print("Gauss-Seidel engines' final states bit-identical: "
@@ -353,7 +383,8 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps({"us_per_step": figures, "final_rows": checks,
                                          "campaign": {"runs": args.campaign_runs, "runs_per_s_1": tp1,
                                                       "runs_per_s_2": tp2, "speedup": tp2 / tp1,
-                                                      "wall_1": w1, "wall_2": w2}}, indent=2))
+                                                      "wall_1": w1, "wall_2": w2,
+                                                      "machine_parallelism_2": par}}, indent=2))
     return 0
 
 
