@@ -359,6 +359,24 @@ def documentation(spec: ModelSpec) -> str:
     return "\n".join(parts)
 
 
+def markdown_interface(spec: ModelSpec) -> str:
+    """The interface as Markdown tables (for README.md): inputs, outputs, parameters."""
+    lines = [f"### {spec.model_identifier}", "", spec.description + ".", ""]
+    for title, caus in (("Inputs", "input"), ("Outputs", "output"), ("Parameters", "parameter")):
+        vs = [v for v in spec.variables if v.causality == caus]
+        if not vs:
+            continue
+        lines += [f"**{title}**", "", "| name | type | unit | start | description |", "|---|---|---|---|---|"]
+        for v in vs:
+            start = _fmt(v.start) if v.start is not None else ""
+            if caus == "parameter" and v.variability == "tunable":
+                start += " (tunable)"
+            desc = v.description.replace("|", "\\|")
+            lines.append(f"| `{v.name}` | {v.type} | {v.unit or ''} | {start} | {desc} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def write_if_changed(path: Path, text: str) -> bool:
     """Write text unless the file already holds it (keeps mtimes stable for incremental builds)."""
     path.parent.mkdir(parents=True, exist_ok=True)

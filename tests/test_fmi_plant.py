@@ -95,3 +95,12 @@ def test_spec_errors_are_refused(tmp_path: Path, patch: str, complaint: str) -> 
 def test_default_experiment_runs_with_fmpy(fmu: Path) -> None:
     res = simulate_fmu(str(fmu), stop_time=1.0)  # default step size from the XML
     assert res["time"][-1] == pytest.approx(1.0) and all(math.isfinite(v) for v in res["x"])
+
+
+def test_committed_interface_tables_are_current() -> None:
+    """fmus/INTERFACE.md (the README's interface tables) is regenerated, not edited by hand."""
+    sys.path.insert(0, str(ROOT / "fmus"))
+    import fmugen
+    text = (ROOT / "fmus" / "INTERFACE.md").read_text()
+    want = fmugen.markdown_interface(fmuspec.load_spec(SPEC))
+    assert want in text, "stale: run `.venv/bin/python fmus/build.py --out build --interface-md fmus/INTERFACE.md`"
