@@ -336,8 +336,9 @@ def test_paper_scenario(runs: dict[str, Run], key: str) -> None:
     tmax = max(float(np.max(np.abs(r.ctrl[f"T{i}"]))) for i in range(1, 5))
     lines.append(f"  max |T_i| commanded = {tmax:.1f} N")
     assert tmax <= T_MAX
-    # observation error bound (controller_c/README.md): |e| <= 0.03 m/s, 0.03 m/s, 0.08 rad/s at
-    # all times; once sliding, fault-free: <= 1e-3 m/s, 1e-3 m/s, 1e-3 rad/s
+    # observation error bound (controller_c/README.md, "Observer"): at all times
+    # |e_1,2| <= (T_max + |T_bar|) / (p1_min e omega) = 0.027 m/s, |e_3| <= 0.075 rad/s; fault-free
+    # once sliding |e_i| <= D_i / omega^2 < 1e-4 (D = design bound of |d_dot|)
     e = [np.abs(r.plant[v] - r.ctrl[f"xi{i}"]) for i, v in enumerate(("x_dot", "y_dot", "phi_dot"), 1)]
     e_all = [float(np.max(ei)) for ei in e]
     pre = r.window(10.0, T_FAULT - 1e-6)
@@ -345,7 +346,7 @@ def test_paper_scenario(runs: dict[str, Run], key: str) -> None:
     lines.append(f"  observation error: max |e| = {e_all[0]:.2e} m/s, {e_all[1]:.2e} m/s, {e_all[2]:.2e} rad/s; "
                  f"10-70 s: {e_pre[0]:.2e}, {e_pre[1]:.2e}, {e_pre[2]:.2e}")
     assert e_all[0] <= 0.03 and e_all[1] <= 0.03 and e_all[2] <= 0.08
-    assert max(e_pre) <= 1e-3
+    assert max(e_pre) <= 1e-4
     _report(lines)
 
 
