@@ -85,6 +85,7 @@ def test_instantiate_without_usable_callbacks_returns_null(unzipped: Path) -> No
     (b"file:///tmp/a%20b/resources/", "/tmp/a b/resources/"),
     (b"file:/tmp/a%20b/resources", "/tmp/a b/resources"),
     (b"file://localhost/tmp/a%20b/resources", "/tmp/a b/resources"),
+    (b"FILE://LocalHost/tmp/a%20b/resources", "/tmp/a b/resources"),
     (b"file:////tmp/a%20b/resources", "/tmp/a b/resources"),
     (b"file:///tmp/100%25/res", "/tmp/100%/res"),           # decoded once: %25 -> %, not further
     (b"file:///tmp/x%2541/res", "/tmp/x%41/res"),

@@ -270,6 +270,13 @@ static int hex_val(int ch) {
     return -1;
 }
 
+/* Case-insensitive prefix test (URI schemes and host names are case-insensitive, RFC 3986). */
+static int iprefix(const char *s, const char *prefix, size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (s[i] == '\0' || tolower((unsigned char)s[i]) != tolower((unsigned char)prefix[i])) return 0;
+    return 1;
+}
+
 /* fmuResourceLocation -> local path.  Importers send file:///p, file:/p, file://localhost/p and
  * file:////p (seen in the wild); the path is percent-decoded exactly once.  Returns NULL (with the
  * reason in why) for what cannot be a local directory. */
@@ -279,7 +286,7 @@ static char *resource_path(const fmi2CallbackFunctions *cb, const char *uri, con
     size_t j = 0;
     *why = NULL;
     if (uri == NULL || uri[0] == '\0') return NULL;
-    if (strncmp(uri, "file:", 5) != 0 && strncmp(uri, "FILE:", 5) != 0) {
+    if (!iprefix(uri, "file:", 5)) {
         *why = "not a file: URI";
         return NULL;
     }
@@ -288,7 +295,7 @@ static char *resource_path(const fmi2CallbackFunctions *cb, const char *uri, con
         const char *auth = p + 2;
         const char *slash = strchr(auth, '/');
         size_t alen = slash != NULL ? (size_t)(slash - auth) : strlen(auth);
-        if (alen == 9 && strncmp(auth, "localhost", 9) == 0) {
+        if (alen == 9 && iprefix(auth, "localhost", 9)) {
             p = auth + alen;
         } else if (alen == 0) {
             p = auth;
