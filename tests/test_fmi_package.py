@@ -203,3 +203,59 @@ def test_documentation_lists_every_variable_with_its_unit(unzipped: Path, model:
     if fragment.exists():
         first_line = next(line for line in fragment.read_text().splitlines() if line.strip())
         assert first_line in doc
+
+
+_GLOBAL_LOAD_SCRIPT = """
+import ctypes, sys, json
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from fmi_support import Instance
+others = {others!r}
+for so in others:                      # loaded first and globally: their fmi2* would win a global lookup
+    ctypes.CDLL(so, mode=ctypes.RTLD_GLOBAL)
+foreign = []
+for d in {other_dirs!r}:               # live instances of the other FMUs
+    i = Instance(Path(d), name="other", logging_on=False)
+    i.init()
+    foreign.append(i)
+inst = Instance(Path({unzipped!r}), name="me", logging_on=False)
+inst.init()
+out = []
+h = float(inst.md.defaultExperiment.stepSize)
+vr_out = [v.valueReference for v in inst.md.modelVariables if v.causality == "output" and v.type == "Real"]
+for k in range(50):
+    for f in foreign:
+        f.fmu.doStep(k * h, h)
+    inst.fmu.doStep(k * h, h)
+    out.append(inst.fmu.getReal(vr_out))
+refused = []                           # another FMU's component handed to this FMU's functions
+for f in foreign:
+    try:
+        inst.fmu.fmi2DoStep(f.fmu.component, 50 * h, h, 1)
+        refused.append(0)
+    except Exception as e:
+        refused.append(getattr(e, "status", -1))
+print(json.dumps({{"out": out, "refused": refused}}))
+"""
+
+
+def test_fmus_loaded_together_with_global_symbols_do_not_interfere(unzipped: Path, model: str) -> None:
+    """Reference-FMUs#215: two FMUs in one process, loaded RTLD_GLOBAL, must not run each other's code."""
+    import json
+    import subprocess
+    others = [m for m in MODELS if m != model]
+    if not others:
+        pytest.skip("only one FMU")
+    other_dirs = [str(extract(fmu_path(m), unzipped.parent / f"other-{m}")) for m in others]
+    other_sos = [str(Path(d) / "binaries" / "linux64" / f"{m}.so") for d, m in zip(other_dirs, others)]
+
+    def run(with_others: bool) -> list:
+        script = _GLOBAL_LOAD_SCRIPT.format(tests=str(ROOT / "tests"), others=other_sos if with_others else [],
+                                            other_dirs=other_dirs if with_others else [], unzipped=str(unzipped))
+        res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        return json.loads(res.stdout)
+
+    together, alone = run(True), run(False)
+    assert together["out"] == alone["out"]
+    assert together["refused"] == [3] * len(others)  # fmi2Error, and nothing ran
