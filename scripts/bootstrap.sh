@@ -33,3 +33,5 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 
 .venv/bin/python fmus/build.py --out build
+# The system description other engines open (SSP 1.0: SystemStructure.ssd + both FMUs).
+.venv/bin/rov-cosim pack-ssp --plant build/ROVPlant.fmu --controller build/ROVController.fmu -o build/rov_system.ssp
