@@ -1,7 +1,7 @@
 """Closed loop of ROVController and ROVPlant in the C driver hardening/fmu_loop.c (no Python in
 the stepping process): the long run with its memory figures, the threads check, leak cycles.
 
-    python hardening/closed_loop.py longrun [--steps 1000000] [--kind plain|asan]
+    python hardening/closed_loop.py longrun [--steps 1000000] [--kind shipped|plain|asan]
     python hardening/closed_loop.py threads [--steps 3000] [--kind plain|asan|tsan]
     python hardening/closed_loop.py cycles  [--cycles 1000] [--kind asan]
 
@@ -14,12 +14,13 @@ import logging
 import re
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from fmu_info import FmuInfo  # noqa: E402
+from fmu_info import FmuInfo, describe  # noqa: E402
 import sanbuild  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,12 @@ def default_step(controller: FmuInfo) -> float:
 
 
 def prepare(kind: str, work: Path, build: Path = ROOT / "build") -> tuple[Path, FmuInfo, FmuInfo]:
-    """The driver and both FMUs rebuilt from their sources with `kind` flags."""
+    """The driver and both FMUs: `shipped` binaries as they are in the archives (driver built with
+    gcc), or rebuilt from their sources with the `kind` flags of sanbuild."""
+    if kind == "shipped":
+        ctrl = describe(build / "ROVController.fmu", work / kind / "ROVController.unpacked")
+        plant = describe(build / "ROVPlant.fmu", work / kind / "ROVPlant.unpacked")
+        return sanbuild.driver("plain", work / kind), ctrl, plant
     ctrl = sanbuild.sanitized_fmu(build / "ROVController.fmu", kind, work)
     plant = sanbuild.sanitized_fmu(build / "ROVPlant.fmu", kind, work)
     return sanbuild.driver(kind, work), ctrl, plant
@@ -117,23 +123,26 @@ def run(exe: Path, args: list[str], timeout: float = 1800, env: dict[str, str] |
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("what", choices=["longrun", "threads", "cycles"])
-    ap.add_argument("--kind", choices=sorted(sanbuild.FLAGS), default=None,
-                    help="build of FMUs and driver (default: plain for longrun, tsan for threads, asan for cycles)")
+    ap.add_argument("--kind", choices=["shipped", *sorted(sanbuild.FLAGS)], default=None,
+                    help="binaries: shipped (as in the archives; default for longrun), or rebuilt from sources "
+                         "plain/asan/tsan (default tsan for threads, asan for cycles)")
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--cycles", type=int, default=1000)
     ap.add_argument("--build", type=Path, default=ROOT / "build", help="where ROVPlant.fmu and ROVController.fmu are")
     ap.add_argument("--work", type=Path, default=Path("/tmp/hardening-loop"))
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="closed_loop: %(message)s")
-    kind = a.kind or {"longrun": "plain", "threads": "tsan", "cycles": "asan"}[a.what]
+    kind = a.kind or {"longrun": "shipped", "threads": "tsan", "cycles": "asan"}[a.what]
     exe, ctrl, plant = prepare(kind, a.work, a.build)
     dt = default_step(ctrl)
     base = loop_args(ctrl, plant, variants=a.what == "threads")
     if a.what == "longrun":
         steps = a.steps or 1_000_000
+        t0 = time.perf_counter()
         r = run(exe, base + ["--steps", str(steps), "--dt", repr(dt), "--rss-every", str(max(1, steps // 10))])
+        wall = time.perf_counter() - t0
         r.check("longrun")
-        print(f"longrun: {steps} steps of {dt} s ({kind} build)")
+        print(f"longrun: {steps} steps of {dt} s ({kind} build), {wall:.1f} s wall")
         for step, kb in r.rss_kb:
             print(f"  rss after {step:>8} steps: {kb} kB")
         first_after_warmup = r.rss_kb[1][1] if len(r.rss_kb) > 1 else r.rss_kb[0][1]

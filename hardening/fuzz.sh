@@ -10,6 +10,7 @@
 #   --merge      afterwards minimise stored + new inputs into hardening/corpus/<Model>/
 #   --parallel   fuzz the FMUs at the same time (one core each)
 #   --work DIR   build and scratch directory (default /tmp/hardening-fuzz)
+#   --campaign   keep going after a finding (libFuzzer fork mode): all reproducers are collected
 #   --cflags F   extra harness flags, e.g. "-DFUZZ_BOUNDED_STEPS=1" (see the knobs in fuzz_fmu.c)
 #   FMU...       default: build/ROVPlant.fmu build/ROVController.fmu (those that exist)
 #
@@ -17,11 +18,12 @@
 # reproducer is left as DIR/<Model>/crash-* and named in the output. One summary line per FMU:
 #   fuzz: <Model> executions=<N> time=<s> coverage=<edges> corpus=<files> result=ok|FAILED
 set -euo pipefail
+shopt -s inherit_errexit
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 py="$root/.venv/bin/python"
 [ -x "$py" ] || py=python3
 
-mode=time time_s=60 runs=0 merge=0 parallel=0 work=/tmp/hardening-fuzz cflags=${FUZZ_CFLAGS:-}
+mode=time time_s=60 runs=0 merge=0 parallel=0 campaign=0 work=/tmp/hardening-fuzz cflags=${FUZZ_CFLAGS:-}
 fmus=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -32,7 +34,8 @@ while [ $# -gt 0 ]; do
     --parallel) parallel=1; shift ;;
     --work) work=$2; shift 2 ;;
     --cflags) cflags=$2; shift 2 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    --campaign) campaign=1; shift ;;
+    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) fmus+=("$1"); shift ;;
   esac
@@ -76,6 +79,9 @@ build_one() {
 run_one() {
   local model=$1 dir="$work/$1" seeds="$root/hardening/corpus/$1" log rc=0
   mkdir -p "$seeds"
+  rm -f "$dir"/crash-* "$dir"/timeout-* "$dir"/oom-* "$dir"/leak-* "$dir"/slow-unit-*
+  # typical importer sessions as a head start (hardening/make_seeds.py)
+  "$py" "$root/hardening/make_seeds.py" "$dir/new"
   log="$dir/fuzz.log"
   local args=(-timeout=10 -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$dir/" -max_len=4096)
   case $mode in
@@ -83,11 +89,14 @@ run_one() {
     runs) args+=(-runs="$runs") ;;
     replay) args+=(-runs=0) ;;
   esac
+  [ $campaign = 1 ] && args+=(-fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1)
   # new inputs go into the first directory; the stored corpus only seeds
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     "$dir/fuzz_$model" "${args[@]}" "$dir/new" "$seeds" >"$log" 2>&1 || rc=$?
   local execs cov secs files result=ok
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
+  # fork mode reports "#<total execs>: cov: ..." instead of the final stats
+  [ -n "$execs" ] || execs=$(sed -n 's/^#\([0-9]*\): cov:.*/\1/p' "$log" | tail -1)
   secs=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | cut -d' ' -f2)
   files=$(find "$seeds" -type f | wc -l)
@@ -95,6 +104,9 @@ run_one() {
     result=FAILED
     grep -E 'contract broken|ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer)|runtime error|SUMMARY|Test unit written' "$log" | head -8 >&2 || true
   fi
+  local found
+  found=$(find "$dir" -maxdepth 1 \( -name 'crash-*' -o -name 'timeout-*' -o -name 'oom-*' -o -name 'leak-*' \) | wc -l)
+  [ "$found" -gt 0 ] && result="$result findings=$found"
   echo "fuzz: $model executions=${execs:-0} time=${secs:-?}s coverage=${cov:-?} corpus=$files result=$result" \
     | tee "$dir/summary"
   if [ $merge = 1 ] && [ $rc -eq 0 ]; then

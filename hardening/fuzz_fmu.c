@@ -88,7 +88,8 @@
 #define CHECK_LOGGING_ON 1 /* no fmi2OK-level message while the harness has logging switched off */
 #endif
 #ifndef CHECK_FINITE_OUTPUTS
-#define CHECK_FINITE_OUTPUTS 1 /* outputs read with fmi2OK are finite */
+#define CHECK_FINITE_OUTPUTS 1 /* outputs read with fmi2OK are finite; 2: only right after an OK
+                                  fmi2DoStep (while finding H3, non-finite outputs at init, is open) */
 #endif
 #ifndef CHECK_REPLAY
 #define CHECK_REPLAY 1 /* FMU state restore (and deserialize) replays bit-identically */
@@ -241,6 +242,7 @@ typedef struct {
     unsigned cat_on;     /* bit i: category i enabled */
     long n_logged;       /* messages received */
     int errored;         /* a call returned fmi2Error/fmi2Fatal since the last (re)start */
+    int fresh_step;      /* the last value-changing call was an fmi2DoStep that returned fmi2OK */
 } env_tag;
 
 static int category_index(const char *cat)
@@ -306,6 +308,8 @@ static fmi2Status after_call(harness *h, int slot, long logged_before, fmi2Statu
 {
     TRACE("slot %d %s -> %d\n", slot, fn, (int)s);
     check_status(s, fn);
+    if (strncmp(fn, "fmi2Get", 7) != 0 || strcmp(fn, "fmi2GetFMUstate") == 0)
+        h->env[slot].fresh_step = strcmp(fn, "fmi2DoStep") == 0 && s == fmi2OK;
     if (s >= fmi2Error)
         h->env[slot].errored = 1;
     if (CHECK_ERROR_LOGGED && (s == fmi2Error || s == fmi2Fatal) && h->env[slot].n_logged == logged_before)
@@ -405,6 +409,7 @@ static fmi2Component instantiate_valid(harness *h, int slot, fmi2Type type, env_
     env->slot = slot;
     env->n_logged = 0;
     env->errored = 0;
+    env->fresh_step = 0;
     set_logging_all(env, logging_on);
     cbs->logger = cb_logger;
     cbs->allocateMemory = cb_alloc;
@@ -443,6 +448,7 @@ static void op_instantiate(harness *h, reader *r, int slot)
     env->slot = slot;
     env->n_logged = 0;
     env->errored = 0;
+    env->fresh_step = 0;
     cbs->logger = (flags & 0x07) == 1 ? NULL : cb_logger;
     cbs->allocateMemory = (flags & 0x07) == 2 ? NULL : cb_alloc;
     cbs->freeMemory = (flags & 0x07) == 3 ? NULL : cb_free;
@@ -520,7 +526,8 @@ static void op_get_real(harness *h, reader *r, int slot)
     uint8_t nul = rd_u8(r);
     fmi2Status s = CALL(h, slot, fmi2GetReal, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
     /* after an fmi2Error the values are only for debugging (FMI 2.0 section 2.1.3) */
-    if (s == fmi2OK && CHECK_FINITE_OUTPUTS && !h->env[slot].errored && nul != 1 && nul != 2)
+    if (s == fmi2OK && CHECK_FINITE_OUTPUTS != 0 && !h->env[slot].errored && nul != 1 && nul != 2 &&
+        (CHECK_FINITE_OUTPUTS == 1 || h->env[slot].fresh_step))
         for (size_t i = 0; i < n; i++)
             if (vi[i] >= 0 && fz_vars[vi[i]].type == 'R' && fz_vars[vi[i]].causality == 'o' && !isfinite(val[i]))
                 FAIL("fmi2GetReal returned fmi2OK and a non-finite output %s = %g", fz_vars[vi[i]].name, val[i]);
@@ -722,6 +729,8 @@ static void op_deserialize(harness *h, reader *r, int slot)
     if (CALL(h, slot, fmi2DeSerializeFMUstate, (f & 0x40) ? NULL : (const fmi2Byte *)buf, len, &s) <= fmi2Warning)
         h->st[slot][k] = s;
     free(buf);
+    if ((f & 0x80) && h->st[slot][k] != NULL) /* restore it right away, as an importer would */
+        CALL(h, slot, fmi2SetFMUstate, h->st[slot][k]);
 }
 
 static void op_debug_logging(harness *h, reader *r, int slot)
