@@ -374,3 +374,28 @@ def test_a_step_that_would_go_non_finite_is_refused_and_keeps_the_last_state(ins
     inst.fmu.reset()
     inst.init()
     inst.fmu.doStep(0.0, H)
+
+
+def test_percent_and_hash_in_messages_are_escaped_for_printf_style_loggers(unzipped: Path) -> None:
+    """The logger treats the message as a format string: '%' and '#' arrive doubled."""
+    fmu = _raw_slave(unzipped)
+    raw: list[bytes] = []
+    log = LogCapture()
+    original = log._logger
+
+    def keep_raw(env, instance, status, category, message):  # noqa: ANN001
+        raw.append(message)
+        original(env, instance, status, category, message)
+
+    from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+    log._keep = fmi2CallbackLoggerTYPE(keep_raw)
+    log.callbacks.logger = log._keep
+    try:
+        c = _instantiate(fmu, log, b"100% #1", fmi2CoSimulation, fmu.guid.encode(), b"file:///tmp/a%2525b")
+        assert c is not None
+        assert b"instance '100%% ##1'" in b"\n".join(raw)
+        assert any("instance '100% #1'" in r.message for r in log.records)
+        assert any("resources at '/tmp/a%25b'" in r.message for r in log.records)  # decoded once
+        fmu.fmi2FreeInstance(c)
+    finally:
+        fmu.freeLibrary()
