@@ -264,3 +264,41 @@ def test_model_exchange_state_round_trip(unzipped: Path) -> None:
         f.freeFMUstate(state)
     finally:
         me.free()
+
+
+def test_get_state_into_an_existing_state_overwrites_it(inst: Instance, reference: np.ndarray) -> None:
+    """FMI 2.0: if *FMUstate is not NULL on entry it is a previous state, to be reused."""
+    state = inst.fmu.getFMUstate()                     # at t = 0
+    run(inst, 0, SNAP_STEP)
+    address = state.value
+    inst.fmu.fmi2GetFMUstate(inst.fmu.component, ctypes.byref(state))
+    assert state.value == address                      # same object, new content
+    run(inst, SNAP_STEP, END_STEP)
+    inst.fmu.setFMUstate(state)
+    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+    inst.fmu.freeFMUstate(state)
+
+
+def test_instances_stepped_from_two_threads_at_once_equal_solo_runs(unzipped: Path, reference: np.ndarray) -> None:
+    import threading
+    results: dict[str, np.ndarray] = {}
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(2)
+
+    def work(name: str) -> None:
+        try:
+            i = Instance(unzipped, name=name, logging_on=False)
+            i.init(**PARAMS)
+            barrier.wait()                             # ctypes drops the GIL: the steps really overlap
+            results[name] = run(i, 0, END_STEP)[SNAP_STEP:]
+            i.free()
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(n,)) for n in ("t1", "t2")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert _same(results["t1"], reference) and _same(results["t2"], reference)
