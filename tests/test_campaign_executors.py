@@ -56,4 +56,4 @@ def test_dask_local_cluster_runs_the_same_tasks() -> None:
 def test_unreachable_scheduler_is_one_clear_error() -> None:
     pytest.importorskip("distributed")
     with pytest.raises(ExecutorError, match="cannot connect to the Dask scheduler at 'tcp://127.0.0.1:9'"):
-        DaskExecutor("tcp://127.0.0.1:9", timeout=2)
+        DaskExecutor("tcp://127.0.0.1:9", timeout=1)
