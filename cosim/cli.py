@@ -23,6 +23,7 @@ import importlib
 import logging
 import math
 import sys
+import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -98,19 +99,27 @@ def _positive(text: str) -> float:
 
 
 class _Progress:
-    """tqdm on stderr, only on a TTY and only for runs that last longer than ~2 s."""
+    """tqdm on stderr, only on a TTY and only once a run has lasted ~2 s (short runs stay quiet)."""
+
+    DELAY = 2.0
 
     def __init__(self, enabled: bool, desc: str) -> None:
         self.bar = None
         self.enabled = enabled and sys.stderr.isatty()
         self.desc = desc
+        self.t0: float | None = None
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled:
             return
         if self.bar is None:
+            now = time.monotonic()
+            if self.t0 is None:
+                self.t0 = now
+            if now - self.t0 < self.DELAY:
+                return
             from tqdm import tqdm
-            self.bar = tqdm(total=total, desc=self.desc, unit="step", unit_scale=True, delay=2.0,
+            self.bar = tqdm(total=total, initial=done, desc=self.desc, unit="step", unit_scale=True,
                             file=sys.stderr, leave=False)
         self.bar.update(done - self.bar.n)
 
