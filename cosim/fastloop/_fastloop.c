@@ -42,19 +42,23 @@ typedef struct {
 #define FL_FAILED(st) ((st) > 1)
 
 /*
- * Runs steps n0 .. n1-1.  Returns the number of the first step not completed (n1 on success);
- * on a failed call *failed_op is its index in ops and *status its fmi2Status, else -1 and 0.
+ * Runs steps n0 .. n1-1.  Returns the number of the first step not completed (n1 on success), also
+ * stored in *n_next (the caller may lose the return value to a signal); on a failed call
+ * *failed_op is its index in ops and *status its fmi2Status, else -1 and 0.
  */
 int64_t fl_advance(const fl_op *ops, int64_t n_ops, double t0, double h, char *bR, int64_t sR,
-                   char *bI, int64_t sI, int64_t n0, int64_t n1, int64_t *failed_op, int64_t *status)
+                   char *bI, int64_t sI, int64_t n0, int64_t n1, int64_t *failed_op, int64_t *status,
+                   int64_t *n_next)
 {
     *failed_op = -1;
     *status = 0;
+    *n_next = n0;
     if (!ops || n_ops < 0 || !bR || !bI || sR <= 0 || sI <= 0 || !(h > 0)) {
         *status = -1; /* bad arguments: reported as a failure of op -1 */
         return n0;
     }
     for (int64_t n = n0; n < n1; n++) {
+        *n_next = n;
         const double t = t0 + (double)n * h;
         for (int64_t k = 0; k < n_ops; k++) {
             const fl_op *op = &ops[k];
@@ -89,5 +93,6 @@ int64_t fl_advance(const fl_op *ops, int64_t n_ops, double t0, double h, char *b
             }
         }
     }
+    *n_next = n1;
     return n1;
 }

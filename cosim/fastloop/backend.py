@@ -36,7 +36,7 @@ def load_library() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     i64, i64p = ctypes.c_int64, ctypes.POINTER(ctypes.c_int64)
     lib.fl_advance.argtypes = [ctypes.POINTER(_FlOp), i64, ctypes.c_double, ctypes.c_double,
-                               ctypes.c_void_p, i64, ctypes.c_void_p, i64, i64, i64, i64p, i64p]
+                               ctypes.c_void_p, i64, ctypes.c_void_p, i64, i64, i64, i64p, i64p, i64p]
     lib.fl_advance.restype = i64
     return lib
 
@@ -123,6 +123,7 @@ class CompiledBackend(SteppingBackend):
                       plan.R.strides[0], plan.I.ctypes.data, plan.I.strides[0])
         self._failed = ctypes.c_int64()
         self._status = ctypes.c_int64()
+        self._next = ctypes.c_int64()
 
     def advance(self, n0: int, n1: int) -> StepOutcome:
         if self._fallback is not None:
@@ -130,13 +131,18 @@ class CompiledBackend(SteppingBackend):
         rows = self.plan.R.shape[0]
         if not (0 <= n0 <= n1 < rows):
             return StepOutcome(n0, error=ValueError(f"steps {n0}..{n1} outside the buffer of {rows} rows"))
+        self._failed.value, self._status.value, self._next.value = -1, 0, n0
+        interrupted: KeyboardInterrupt | None = None
         try:
-            n = self._lib.fl_advance(*self._args, n0, n1, ctypes.byref(self._failed),
-                                     ctypes.byref(self._status))
-        except KeyboardInterrupt as exc:  # arrives when the C call returns: the chunk is done
-            return StepOutcome(n1, interrupted=True, error=exc)
-        if self._failed.value >= 0 or self._status.value != 0:
-            if self._failed.value < 0:
-                return StepOutcome(int(n), error=RuntimeError("fl_advance rejected its arguments"))
-            return StepOutcome(int(n), failed_op=int(self._failed.value), status=int(self._status.value))
-        return StepOutcome(int(n))
+            self._lib.fl_advance(*self._args, n0, n1, ctypes.byref(self._failed),
+                                 ctypes.byref(self._status), ctypes.byref(self._next))
+        except KeyboardInterrupt as exc:  # raised once the C call has returned: its results stand
+            interrupted = exc
+        n = int(self._next.value)
+        if self._failed.value >= 0:
+            return StepOutcome(n, failed_op=int(self._failed.value), status=int(self._status.value))
+        if self._status.value != 0:
+            return StepOutcome(n, error=RuntimeError("fl_advance rejected its arguments"))
+        if interrupted is not None:
+            return StepOutcome(n, interrupted=True, error=interrupted)
+        return StepOutcome(n)
