@@ -18,3 +18,13 @@ from __future__ import annotations
 from .backend import CompiledBackend, FastLoopUnavailable, available, library_path, load_library
 
 __all__ = ["CompiledBackend", "FastLoopUnavailable", "available", "library_path", "load_library"]
+
+
+def _register() -> None:
+    # Selectable by name in the master: Master(..., backend="compiled").
+    from ..master import BACKENDS, register_backend
+    if "compiled" not in BACKENDS:
+        register_backend("compiled", CompiledBackend)
+
+
+_register()
