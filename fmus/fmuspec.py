@@ -264,7 +264,8 @@ def _check_structure(spec: ModelSpec) -> None:
     for v in spec.variables:
         if v.derivative_of is not None and v.derivative_of not in spec.states:
             raise _fail(path, f"{v.name}: {v.derivative_of} is not listed in [modelExchange] states")
-    knowns = {v.name for v in spec.variables if v.causality == "input"} | set(spec.states)
+    inputs = {v.name for v in spec.variables if v.causality == "input"}
+    knowns = inputs | set(spec.states)
     init_knowns = {v.name for v in spec.variables
                    if v.causality == "input" or (v.causality == "parameter") or v.initial == "exact"}
     for v in spec.variables:
@@ -274,6 +275,11 @@ def _check_structure(spec: ModelSpec) -> None:
         for d in v.depends or []:
             if d not in knowns:
                 raise _fail(path, f"{v.name}: depends on {d!r}, which is neither an input nor a state")
+            # Co-Simulation importers (OMSimulator) draw an edge from every listed variable to the
+            # output: a state listed for an output that is that state becomes a bogus self-loop.
+            if v.causality == "output" and d not in inputs:
+                raise _fail(path, f"{v.name}: an output's depends may list inputs only (direct feedthrough), "
+                                  f"not the state {d!r}")
         for d in v.initial_depends or []:
             if d not in init_knowns:
                 raise _fail(path, f"{v.name}: initial_depends on {d!r}, which is not known at initialization")

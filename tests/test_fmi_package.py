@@ -182,6 +182,9 @@ def test_model_structure_is_complete_and_explicit(fmu: Path) -> None:
     assert tags == [t for t in order if t in tags]
     for unknown in ms.iter("Unknown"):
         assert unknown.get("dependencies") is not None, unknown.attrib
+    inputs = {str(i) for i, v in enumerate(variables, start=1) if v.get("causality") == "input"}
+    for unknown in ms.find("Outputs") or []:      # direct feedthrough from inputs only, never a self-loop
+        assert set((unknown.get("dependencies") or "").split()) <= inputs, unknown.attrib
     assert {c.get("name") for c in root.find("LogCategories")} == DECLARED_CATEGORIES
     de = root.find("DefaultExperiment").attrib
     assert {"startTime", "stopTime", "stepSize"} <= set(de)

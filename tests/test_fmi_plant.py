@@ -58,9 +58,10 @@ def test_model_structure_dependencies_are_explicit(fmu: Path) -> None:
     for unknown in ms.iter("Unknown"):
         assert unknown.get("dependencies") is not None, name_of[unknown.get("index")]
     outputs = {name_of[u.get("index")]: (u.get("dependencies") or "").split() for u in ms.find("Outputs")}
-    # positions and velocities have no direct feedthrough from the thrust inputs
+    # positions and velocities have no direct feedthrough from the thrust inputs (listing the state
+    # itself would be a self-loop for CS importers such as OMSimulator)
     for s in ("x", "y", "phi", "x_dot", "y_dot", "phi_dot"):
-        assert [name_of[i] for i in outputs[s]] == [s]
+        assert outputs[s] == []
     for j in range(1, 5):
         assert [name_of[i] for i in outputs[f"T{j}_actual"]] == [f"T{j}"]
     assert outputs["fault_active"] == []
