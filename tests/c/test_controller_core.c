@@ -378,6 +378,29 @@ static void test_setpoint_move_disarms(void)
     }
 }
 
+static void test_yaw_wrap(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c, d;
+    const double zd[3] = {0.0, 0.0, 179.0 * M_PI / 180.0};
+    const double z1[3] = {0.0, 0.0, -179.0 * M_PI / 180.0};
+    double z2[3] = {0.0, 0.0, -179.0 * M_PI / 180.0 + 2.0 * M_PI};
+    rov_ctrl_default_params(&par);
+    /* -179 deg is 2 deg from +179 deg: the yaw error is taken the short way round */
+    rov_ctrl_init(&c, &par, 0.0, z1, zd);
+    CHECK(rov_ctrl_step(&c, 0.0, 0.01, z1, zd) == 0, "step");
+    CHECK_CLOSE(c.s[2], par.lambda[2] * (2.0 * M_PI / 180.0), 1e-12, "s3 across +-pi");
+    /* a measured yaw that wraps by 2 pi between samples is not a rotation */
+    memcpy(&d, &c, sizeof d);
+    CHECK(rov_ctrl_step(&c, 0.01, 0.01, z1, zd) == 0 && rov_ctrl_step(&d, 0.01, 0.01, z2, zd) == 0, "steps");
+    CHECK_CLOSE(c.xi[2], d.xi[2], 1e-9, "xi3 after a 2 pi wrap of the measurement");
+    /* (the command may differ: eq. (1)'s p8 sin((phi - phi_c)/2) is not 2 pi-periodic, so the
+     * nominal model is evaluated at the yaw as measured) */
+    z2[2] -= 4.0 * M_PI;
+    CHECK(rov_ctrl_step(&d, 0.02, 0.01, z2, zd) == 0, "step");
+    CHECK(fabs(d.xi[2]) < 1.0, "xi3 = %g after a -4 pi wrap", d.xi[2]);
+}
+
 /* argv[1] = "quick": one FDI case instead of eight (for valgrind, which is ~100x slower) */
 int main(int argc, char **argv)
 {
@@ -389,6 +412,7 @@ int main(int argc, char **argv)
     test_observer();
     test_fdi(quick);
     test_setpoint_move_disarms();
+    test_yaw_wrap();
     printf("%d checks, %d failed\n", n_checks, n_failed);
     return n_failed == 0 ? 0 : 1;
 }
