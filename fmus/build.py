@@ -15,6 +15,8 @@ flags are unchanged is not recompiled.  --sanitize builds ASan+UBSan binaries in
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import logging
 import os
@@ -189,6 +191,18 @@ def interface_markdown(specs: list[ModelSpec]) -> str:
     return head + "\n".join(fmugen.markdown_interface(s) for s in specs)
 
 
+@contextlib.contextmanager
+def build_lock(out: Path):
+    """Several engineers rebuild the same build/ at any time: one build per out dir at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".build.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fmus/build.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=None, help="output directory (default: build)")
@@ -224,8 +238,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.interface_md is not None:
             fmugen.write_if_changed(args.interface_md, interface_markdown(loaded))
             log.info("wrote %s", args.interface_md)
-        for spec in loaded:
-            build_model(spec, out, args.cc, cflags, ldflags, args.force)
+        with build_lock(out):
+            for spec in loaded:
+                build_model(spec, out, args.cc, cflags, ldflags, args.force)
     except (SpecError, BuildError) as e:
         log.error("build failed: %s", e)
         return 1
