@@ -100,6 +100,7 @@ int main(int argc, char **argv)
     rov_plant_params pn;
     double d_prev[3] = {0, 0, 0}, d_max[3] = {0, 0, 0}, ddot_max[3] = {0, 0, 0};
     int have_d = 0;
+    double dhat_max[3] = {0, 0, 0}; /* |d_hat| over the whole fault-free part, reaching included */
 
     if (!plant || !ctrl)
         return 2;
@@ -224,6 +225,9 @@ int main(int argc, char **argv)
             if (t >= o.ft_time)
                 post_int += o.h * (hypot(err[0], err[1]) + err[2] * M_PI / 180.0);
             if (ctrl->armed && t_armed < 0.0) t_armed = t;
+            if (o.ft == 0 || t < o.ft_time)
+                for (i = 0; i < 3; ++i)
+                    if (fabs(ctrl->d_hat[i]) > dhat_max[i]) dhat_max[i] = fabs(ctrl->d_hat[i]);
             if (o.ft == 0 || t < o.ft_time) {
                 double Ta[4], dzt[6], dzn[6], d[3];
                 rov_plant_actual_thrust(plant, t, Ta);
@@ -271,13 +275,13 @@ int main(int argc, char **argv)
            "t_detect=%.4f t_isolate=%.4f thruster=%d conf=%.4f estimate=%.1f "
            "Tmax_cmd=%.1f e1=%.3e e2=%.3e e3=%.3e es1=%.3e es2=%.3e es3=%.3e "
            "s_env1=%.3e s_env2=%.3e s_env3=%.3e t_armed=%.3f d1=%.3e d2=%.3e d3=%.3e "
-           "ddot1=%.3e ddot2=%.3e ddot3=%.3e\n",
+           "ddot1=%.3e ddot2=%.3e ddot3=%.3e dhat1=%.3e dhat2=%.3e dhat3=%.3e\n",
            pre_err[0], pre_err[1], pre_err[2], post_err[0], post_err[1], post_err[2],
            late_err[0], late_err[1], late_err[2], post_int, ctrl->t_detect, ctrl->t_isolate,
            ctrl->fault_thruster, ctrl->isolation_confidence, ctrl->fault_estimate, T_abs_max,
            e_max[0], e_max[1], e_max[2], e_max_sliding[0], e_max_sliding[1], e_max_sliding[2],
            s_env[0], s_env[1], s_env[2], t_armed, d_max[0], d_max[1], d_max[2], ddot_max[0],
-           ddot_max[1], ddot_max[2]);
+           ddot_max[1], ddot_max[2], dhat_max[0], dhat_max[1], dhat_max[2]);
     free(plant);
     free(ctrl);
     return 0;
