@@ -8,6 +8,10 @@
  *      plant_c/rov_plant.c -lm -o /tmp/rov_sim
  *   /tmp/rov_sim h=0.01 scheme=jacobi pert=1 ft=2 ftype=1 fval=2000 [csv=trace.csv] [name=value..]
  *
+ * pert=+-1: p1..p9 off by 10 % with alternating signs (uniform=1: all the same sign); seed=N:
+ * random parameters within +-10 % and a current up to 0.2 m/s from any direction; vc=, vcdir=
+ * [deg] override the current.
+ *
  * Prints one line of name=value figures (see print_summary).
  */
 #include "rov_controller.h"
@@ -25,7 +29,7 @@
 
 typedef struct {
     double h, t_end, ft_time, fval, ftau;
-    int jacobi, pert, seed, ft, ftype;
+    int jacobi, pert, seed, ft, ftype, uniform;
     double vc_mag, vc_dir; /* < 0: from seed / default */
     const char *csv;
 } options;
@@ -78,7 +82,7 @@ static int set_ctrl(rov_ctrl_params *cp, const char *name, double v)
 
 int main(int argc, char **argv)
 {
-    options o = {0.01, 150.0, 70.0, 2000.0, 5.0, 0, 1, -1, 0, 1, -1.0, 0.0, NULL};
+    options o = {0.01, 150.0, 70.0, 2000.0, 5.0, 0, 1, -1, 0, 1, 0, -1.0, 0.0, NULL};
     rov_ctrl_params cp;
     rov_plant_params pp;
     rov_plant *plant = malloc(sizeof *plant);
@@ -129,6 +133,7 @@ int main(int argc, char **argv)
         else if (strcmp(name, "tend") == 0) o.t_end = v;
         else if (strcmp(name, "pert") == 0) o.pert = (int)v;
         else if (strcmp(name, "seed") == 0) o.seed = (int)v;
+        else if (strcmp(name, "uniform") == 0) o.uniform = (int)v;
         else if (strcmp(name, "ft") == 0) o.ft = (int)v;
         else if (strcmp(name, "ftype") == 0) o.ftype = (int)v;
         else if (strcmp(name, "fval") == 0) o.fval = v;
@@ -159,7 +164,7 @@ int main(int argc, char **argv)
         pp.Vcy = mag * sin(dir);
     } else if (o.pert != 0) {
         for (k = 0; k < 9; ++k)
-            *p_true[k] *= 1.0 + 0.1 * o.pert * ((k % 2 == 0) ? 1.0 : -1.0);
+            *p_true[k] *= 1.0 + 0.1 * o.pert * ((k % 2 == 0 || o.uniform) ? 1.0 : -1.0);
     }
     if (o.vc_mag >= 0.0) {
         pp.Vcx = o.vc_mag * cos(o.vc_dir);
