@@ -226,23 +226,33 @@ def main(argv: list[str] | None = None) -> int:
     specs = find_specs(HERE)
     wanted = set(args.models.split(",")) if args.models else None
     try:
-        loaded = [load_spec(p) for p in specs]
         if wanted is not None:
-            unknown = wanted - {s.model_identifier for s in loaded}
+            unknown = wanted - {p.parent.name for p in specs}
             if unknown:
-                raise BuildError(f"unknown models {sorted(unknown)}; have "
-                                 f"{sorted(s.model_identifier for s in loaded)}")
-            loaded = [s for s in loaded if s.model_identifier in wanted]
-        if not loaded:
+                raise BuildError(f"unknown models {sorted(unknown)}; have {sorted(p.parent.name for p in specs)}")
+            specs = [p for p in specs if p.parent.name in wanted]
+        if not specs:
             raise BuildError(f"no fmus/*/variables.toml found under {HERE}")
-        if args.interface_md is not None:
-            fmugen.write_if_changed(args.interface_md, interface_markdown(loaded))
-            log.info("wrote %s", args.interface_md)
-        with build_lock(out):
-            for spec in loaded:
-                build_model(spec, out, args.cc, cflags, ldflags, args.force)
-    except (SpecError, BuildError) as e:
+    except BuildError as e:
         log.error("build failed: %s", e)
+        return 1
+    # Each model on its own: a broken model does not keep the others from being built.
+    failed: list[str] = []
+    loaded: list[ModelSpec] = []
+    with build_lock(out):
+        for path in specs:
+            try:
+                spec = load_spec(path)
+                loaded.append(spec)
+                build_model(spec, out, args.cc, cflags, ldflags, args.force)
+            except (SpecError, BuildError) as e:
+                log.error("build of %s failed: %s", path.parent.name, e)
+                failed.append(path.parent.name)
+    if args.interface_md is not None and not failed:
+        fmugen.write_if_changed(args.interface_md, interface_markdown(loaded))
+        log.info("wrote %s", args.interface_md)
+    if failed:
+        log.error("failed: %s", ", ".join(failed))
         return 1
     return 0
 
