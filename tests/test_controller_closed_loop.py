@@ -20,8 +20,6 @@ import ctypes
 import logging
 import math
 import os
-import shutil
-import tempfile
 import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -117,12 +115,20 @@ def fmu_file(model: str) -> Path:
     return p
 
 
+_UNPACK_ROOT: list[Path] = []  # set in the test process and in every pool worker (initializer)
+
+
+def _set_unpack_root(root: str) -> None:
+    _UNPACK_ROOT[:] = [Path(root)]
+
+
 @lru_cache(maxsize=None)
 def _unpacked(model: str) -> tuple[str, object]:
-    """Each worker process unpacks each FMU once."""
-    d = Path(tempfile.mkdtemp(prefix=f"ctrl-test-{model}-"))
-    with zipfile.ZipFile(fmu_file(model)) as zf:
-        zf.extractall(d)
+    """Each FMU is unpacked once per module run (into pytest's temporary directory)."""
+    d = _UNPACK_ROOT[0] / model
+    if not d.exists():
+        with zipfile.ZipFile(fmu_file(model)) as zf:
+            zf.extractall(d)
     return str(d), read_model_description(str(d / "modelDescription.xml"))
 
 
@@ -281,11 +287,21 @@ MOVE = {"setpoint-move": Case(name="set point moves at 40 s, T3 stuck at -2000 N
 ALL_CASES = {**PAPER, **MATRIX, **RANDOM, **RECONFIG, **MOVE}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def unpack_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("ctrl-loop")
+    for model in ("ROVPlant", "ROVController"):  # fail early and clearly if not built
+        with zipfile.ZipFile(fmu_file(model)) as zf:
+            zf.extractall(root / model)
+    _set_unpack_root(str(root))
+    return root
+
+
 @pytest.fixture(scope="module")
-def runs() -> dict[str, Run]:
-    fmu_file("ROVPlant"), fmu_file("ROVController")  # fail early and clearly if not built
+def runs(unpack_root: Path) -> dict[str, Run]:
     keys = sorted(ALL_CASES, key=lambda k: -ALL_CASES[k].t_end / ALL_CASES[k].h)  # longest first
-    with ProcessPoolExecutor(max_workers=min(4, os.cpu_count() or 2)) as pool:
+    with ProcessPoolExecutor(max_workers=min(4, os.cpu_count() or 2), initializer=_set_unpack_root,
+                             initargs=(str(unpack_root),)) as pool:
         results = dict(zip(keys, pool.map(simulate, [ALL_CASES[k] for k in keys])))
     for k, r in results.items():
         assert not r.errors, f"{k}: the FMUs logged warnings/errors: {r.errors}"
