@@ -44,7 +44,9 @@ def load_model_description(path: str | Path, validate: bool = True) -> ModelDesc
     """
     path = Path(path)
     if not path.is_file():
-        raise FMUError(path.name, "load", detail=f"no such file: {path}")
+        hint = " (build the FMUs with: python fmus/build.py --out build)" if path.name in (
+            "ROVPlant.fmu", "ROVController.fmu") else ""
+        raise FMUError(path.name, "load", detail=f"no such file: {path}{hint}")
     try:
         md = read_model_description(str(path), validate=validate)
     except Exception as exc:  # fmpy raises bare Exception / ValidationError with a useful text
