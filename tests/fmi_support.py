@@ -4,6 +4,7 @@ logger that records every message, and small helpers to drive it by variable nam
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import subprocess
 import zipfile
@@ -17,7 +18,9 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILD = ROOT / "build"
+# ROV_FMU_DIR=build/sanitize runs the FMI tests against the ASan+UBSan build of
+# `fmus/build.py --sanitize` (with the sanitizer runtime in LD_PRELOAD; see fmus/README.md).
+BUILD = Path(os.environ.get("ROV_FMU_DIR", str(ROOT / "build"))).resolve()
 DECLARED_CATEGORIES = {"logEvents", "logStatusWarning", "logStatusError", "logStatusFatal", "logAll"}
 FMI_ERROR = 3
 
@@ -28,11 +31,17 @@ _libc.free.argtypes = [ctypes.c_void_p]
 
 
 def fmu_path(model: str) -> Path:
-    """build/<model>.fmu as made by bootstrap (`fmus/build.py --out build`)."""
+    """build/<model>.fmu as made by bootstrap (`fmus/build.py --out build`), or from $ROV_FMU_DIR."""
     p = BUILD / f"{model}.fmu"
     if not p.exists():
-        raise FileNotFoundError(f"{p} missing: build it with `.venv/bin/python fmus/build.py --out build`")
+        raise FileNotFoundError(f"{p} missing: build it with `.venv/bin/python fmus/build.py --out {BUILD}`")
     return p
+
+
+def is_sanitized(so: Path) -> bool:
+    """The binary links the ASan runtime (fmus/build.py --sanitize)."""
+    out = subprocess.run(["ldd", str(so)], capture_output=True, text=True).stdout
+    return "libasan" in out
 
 
 def extract(fmu: Path, dest: Path) -> Path:

@@ -16,7 +16,7 @@ import fmpy
 import pytest
 from fmpy import read_model_description
 
-from fmi_support import ROOT, compile_c, extract, fmu_path
+from fmi_support import ROOT, compile_c, extract, fmu_path, is_sanitized
 
 sys.path.insert(0, str(ROOT / "fmus"))
 import fmuspec  # noqa: E402
@@ -82,6 +82,8 @@ def driver(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     compile_c(ROOT / "tests" / "c" / "fmi2_driver.c", exe, "-I", str(tmp),
               "-I", str(Path(fmpy.__file__).parent / "c-code"), "-ldl", "-lm")
     so = unzipped / "binaries" / "linux64" / f"{model}.so"
+    if is_sanitized(so):
+        pytest.skip("valgrind and AddressSanitizer do not mix; the sanitizer checks this build itself")
     de = md.defaultExperiment
     return exe, so, (unzipped / "resources").as_uri(), float(de.stopTime), float(de.stepSize)
 
