@@ -1,0 +1,120 @@
+"""The master (rov-cosim) under faults: a missing, corrupted or unloadable FMU, a modelDescription
+that does not match the SSP, an FMU that returns fmi2Error mid-run.  Each gives one clear error
+line, a non-zero exit code and no traceback; a run that stopped keeps what it recorded.
+
+The failing FMUs are real builds of ours with one function broken (hardening/broken_fmu.py).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "hardening"))
+from broken_fmu import corrupt_binary, failing_fmu  # noqa: E402
+from testsupport import ROOT, defined_models, fmu_dir  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not {"ROVPlant", "ROVController"} <= set(defined_models()),
+                                reason="needs both FMUs defined in fmus/")
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("fmus")
+    for m in ("ROVPlant", "ROVController"):
+        (d / f"{m}.fmu").write_bytes((fmu_dir() / f"{m}.fmu").read_bytes())
+    return d
+
+
+def cosim(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+
+
+def assert_clear_failure(p: subprocess.CompletedProcess[str], *must_mention: str) -> str:
+    assert p.returncode != 0, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+    err = [ln for ln in p.stderr.splitlines() if "rov-cosim:" in ln]
+    assert len(err) == 1, p.stderr
+    for word in must_mention:
+        assert word in err[0], (word, p.stderr)
+    return err[0]
+
+
+def run_args(fmus: Path, out: Path, plant: Path | None = None, controller: Path | None = None) -> list[str | Path]:
+    return ["run", "--plant", plant or fmus / "ROVPlant.fmu", "--controller", controller or fmus / "ROVController.fmu",
+            "--stop", "10", "--out", out, "--no-plots", "-q"]
+
+
+@pytest.mark.parametrize("kind", ["missing", "not a zip", "truncated", "binary not loadable"])
+def test_unusable_plant_fmu_is_one_clear_error(fmus: Path, tmp_path: Path, kind: str) -> None:
+    bad = tmp_path / "ROVPlant.fmu"
+    if kind == "not a zip":
+        bad.write_text("this is not an FMU\n")
+    elif kind == "truncated":
+        bad.write_bytes((fmus / "ROVPlant.fmu").read_bytes()[:4000])
+    elif kind == "binary not loadable":
+        bad = corrupt_binary(fmus / "ROVPlant.fmu", tmp_path / "corrupt")
+    p = cosim(*run_args(fmus, tmp_path / "out", plant=bad))
+    assert_clear_failure(p, "ROVPlant" if kind != "binary not loadable" else "plant")
+
+
+@pytest.mark.parametrize("which, fail_at", [("plant", 5.0), ("controller", 3.0)])
+def test_fmi2error_mid_run_stops_with_the_time_and_keeps_partial_results(fmus: Path, tmp_path: Path,
+                                                                        which: str, fail_at: float) -> None:
+    name = {"plant": "ROVPlant", "controller": "ROVController"}[which]
+    broken = failing_fmu(fmus / f"{name}.fmu", tmp_path / "broken", fail_at)
+    out = tmp_path / "out"
+    p = cosim(*run_args(fmus, out, **{which: broken}))
+    line = assert_clear_failure(p, which, f"t={fail_at:g}")
+    assert "fmi2Error" in line
+    with open(out / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    times = [float(r["time"]) for r in rows]
+    assert times[0] == 0.0 and abs(times[-1] - fail_at) < 1e-9, (times[:2], times[-2:])
+    assert all(b > a for a, b in zip(times, times[1:]))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and summary["stopped_in"] == which
+    assert summary["t_end_s"] == pytest.approx(fail_at)
+
+
+def _ssp_with_changed_plant_description(ssp: Path, out: Path, change: str) -> Path:
+    """Copy of `ssp` whose resources/ROVPlant.fmu has an edited modelDescription.xml."""
+    with zipfile.ZipFile(ssp) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for n in zin.namelist():
+            data = zin.read(n)
+            if n.endswith("ROVPlant.fmu"):
+                buf = io.BytesIO()
+                with zipfile.ZipFile(io.BytesIO(data)) as fin, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as f2:
+                    for m in fin.namelist():
+                        d = fin.read(m)
+                        if m == "modelDescription.xml":
+                            t = d.decode()
+                            if change == "variable renamed":
+                                t2 = t.replace('name="x"', 'name="x_pos"', 1)
+                            else:
+                                t2 = re.sub(r'guid="\{[^}]*\}"', 'guid="{11111111-2222-3333-4444-555555555555}"', t, count=1)
+                            assert t2 != t
+                            d = t2.encode()
+                        f2.writestr(m, d)
+                data = buf.getvalue()
+            zout.writestr(n, data)
+    return out
+
+
+@pytest.mark.parametrize("change, mention", [("variable renamed", "'x'"), ("GUID changed", "plant")])
+def test_model_description_not_matching_the_ssp_is_one_clear_error(fmus: Path, tmp_path: Path,
+                                                                  change: str, mention: str) -> None:
+    ssp = tmp_path / "rov_system.ssp"
+    p = cosim("pack-ssp", "--fmus", fmus, "--output", ssp, "-q")
+    assert p.returncode == 0, p.stderr
+    bad = _ssp_with_changed_plant_description(ssp, tmp_path / "bad.ssp", change)
+    p = cosim("run", "--ssp", bad, "--stop", "1", "--out", tmp_path / "out", "--no-plots", "-q")
+    assert_clear_failure(p, mention)
