@@ -145,6 +145,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--stop", type=_positive, metavar="S", help="stop time in s (default: the scenario's)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
+    p.add_argument("--backend", default="python", metavar="NAME",
+                   help="stepping loop: python (default) or compiled (cosim.fastloop, if a C compiler is there)")
     return _run
 
 
@@ -152,15 +154,25 @@ def _run(a: argparse.Namespace) -> int:
     from .run import simulate, simulate_ssp_system, write_outputs
     from .scenario import load_scenario
 
+    from .master import BACKENDS
+
     sc = load_scenario(a.scenario)
     sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop)
+    if a.backend not in BACKENDS:
+        try:
+            importlib.import_module("cosim.fastloop")  # registers "compiled"
+        except ImportError:
+            pass
+    if a.backend not in BACKENDS:
+        raise ScenarioError(f"--backend must be one of {', '.join(sorted(BACKENDS))}, not {a.backend!r}")
     out = Path(a.out) if a.out else Path("results") / sc.name
     bar = _Progress(not a.quiet, sc.name)
     try:
         if a.ssp:
-            result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar)
+            result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar, backend=a.backend)
         else:
-            result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar)
+            result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar,
+                              backend=a.backend)
     finally:
         bar.close()
     outputs = write_outputs(result, sc, out, plots=not a.no_plots)

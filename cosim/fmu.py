@@ -14,14 +14,14 @@ from __future__ import annotations
 import ctypes
 import logging
 import shutil
-from ctypes import POINTER, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import fmpy
 import fmpy.fmi2 as fmi2
-from fmpy.model_description import ModelDescription, ScalarVariable, read_model_description
+from fmpy.model_description import ModelDescription, read_model_description
 from fmpy.validation import validate_fmu
 
 from .component import Component, Kind, StepFn, TransferFn

@@ -5,7 +5,6 @@ Both the SSP reader and the built-in ROV system produce a :class:`SystemSpec`; t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,7 +59,6 @@ ROV_CONNECTIONS: list[Connection] = (
     + [Connection(CONTROLLER, f"T{j}", PLANT, f"T{j}") for j in range(1, 5)]
 )
 
-PAPER_SET_POINT = (1.0, 1.0, math.radians(30.0))
 
 
 def rov_system(plant: str | Path, controller: str | Path, step_size: float | None = None) -> SystemSpec:
