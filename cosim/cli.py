@@ -270,6 +270,39 @@ def _pack(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# ---------------------------------------------------------------------- engine
+@command("engine", help="run an SSP archive in libcosim, ecos or fmpy's simulate_ssp (child process) -> CSV",
+         description="Run an SSP archive in a third-party engine in a child process (a bad FMU takes those "
+                     "engines' process down) and write the communication points as CSV.")
+def _configure_engine(p: argparse.ArgumentParser) -> Runner:
+    from .engines import ENGINES
+    p.add_argument("engine", choices=sorted(ENGINES))
+    p.add_argument("ssp", metavar="SSP", help="SSP archive, e.g. build/rov_system.ssp")
+    p.add_argument("--stop", type=_positive, default=150.0, metavar="S", help="stop time in s (default: %(default)s)")
+    p.add_argument("--step", type=_positive, metavar="S", help="step in s (default: the SSP's OSP annotation)")
+    p.add_argument("-o", "--output", metavar="CSV", default="engine.csv", help="CSV to write (default: %(default)s)")
+    return _engine
+
+
+def _engine(a: argparse.Namespace) -> int:
+    import shutil
+    import tempfile
+
+    from .engines import DEFAULT_RECORD, run_engine
+    cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD)
+    names = [n for n in cols if n != "time"]
+    with tempfile.NamedTemporaryFile("w", suffix=".csv", delete=False) as fh:
+        fh.write(",".join(["time"] + names) + "\n")
+        for k in range(len(cols["time"])):
+            fh.write(",".join(repr(float(cols[n][k])) for n in ["time"] + names) + "\n")
+    shutil.move(fh.name, a.output)
+    t_det = cols.get("controller.t_detect")
+    iso = cols.get("controller.fault_thruster")
+    print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}"
+          + (f"; t_detect {t_det[-1]:g} s, isolated T{int(iso[-1])}" if t_det is not None and iso is not None else ""))
+    return EXIT_OK
+
+
 # ---------------------------------------------------------------------- info
 @command("info", help="show the interface of an FMU or the content of an SSP archive",
          description="Print the variables (name, causality, variability, type, start, unit) of FMUs, or the "

@@ -39,7 +39,7 @@ def paper(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_help_in_the_spirit_of_fmpy() -> None:
     p = cli("--help")
     assert p.returncode == 0
-    for sub in ("run", "validate", "pack-ssp", "info"):
+    for sub in ("run", "validate", "pack-ssp", "info", "engine"):
         assert sub in p.stdout
         q = cli(sub, "--help")
         assert q.returncode == 0 and "usage: rov-cosim " + sub in q.stdout
@@ -166,3 +166,15 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path: Path) -> None:
     s = json.loads((out / "summary.json").read_text())
     assert not s["completed"] and "interrupted" in s["stop_reason"] and s["steps"] == n - 1
     assert math.isclose(s["t_end_s"], cols["time"][-1])
+
+
+@needs_fmus
+def test_engine_subcommand_runs_the_ssp_elsewhere(tmp_path: Path) -> None:
+    ssp = tmp_path / "rov_system.ssp"
+    assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(ssp)).returncode == 0
+    out = tmp_path / "lc.csv"
+    p = cli("engine", "libcosim", str(ssp), "--stop", "2", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    cols = read_csv(out)
+    assert len(cols["time"]) == 200 and cols["time"][-1] == pytest.approx(2.0)
+    assert cols["plant.x"][-1] > 0.05   # moving towards the set point
