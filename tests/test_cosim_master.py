@@ -224,3 +224,42 @@ def test_python_backend_loop_is_unrolled_native_calls() -> None:
     assert isinstance(m.backend, PythonBackend)
     # plant ops call the FMU's symbols directly: SetReal, DoStep, GetReal (+ Boolean) per step
     assert src.count("P.value =") >= 3 and "T, H, 1)" in src
+
+
+def _probe_run(conns: list[Connection]):
+    seen: list[tuple[float, float]] = []
+
+    class Probe(LawController):
+        def stepper(self):
+            inner = super().stepper()
+
+            def step(t: float, h: float) -> None:
+                seen.append((self.inp["x"], self.inp["y"]))
+                inner(t, h)
+            return step
+
+    ctrl = Probe(law)
+    conns = conns + [Connection("plant", "phi", "controller", "phi")] + \
+        [c for c in ROV_CONNECTIONS if c.src == "controller"]
+    with FMUComponent(PLANT_FMU, "plant") as plant, ctrl:
+        m = Master([ctrl, plant], conns, order=["controller", "plant"])
+        r = m.run(0.5, 0.01, 0.0, {"plant": {"x0": 0.5, "y0": -0.25}})
+        functions = {op.function for op in m.backend.plan.ops}  # type: ignore[attr-defined]
+    assert r.completed
+    return r, np.array(seen), functions
+
+
+def test_crossed_inputs_get_their_own_column_order() -> None:
+    r, got, functions = _probe_run([Connection("plant", "y", "controller", "x"),
+                                    Connection("plant", "x", "controller", "y")])
+    assert "gather" not in functions  # the column layout follows the destination's input order
+    np.testing.assert_array_equal(got[:, 0], r["plant.y"][:-1])
+    np.testing.assert_array_equal(got[:, 1], r["plant.x"][:-1])
+
+
+def test_one_output_driving_two_inputs_is_gathered() -> None:
+    r, got, functions = _probe_run([Connection("plant", "x", "controller", "x"),
+                                    Connection("plant", "x", "controller", "y")])
+    assert "gather" in functions
+    np.testing.assert_array_equal(got[:, 0], r["plant.x"][:-1])
+    np.testing.assert_array_equal(got[:, 1], r["plant.x"][:-1])
