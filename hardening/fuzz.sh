@@ -11,6 +11,8 @@
 #   --parallel   fuzz the FMUs at the same time (one core each)
 #   --work DIR   build and scratch directory (default /tmp/hardening-fuzz)
 #   --campaign   keep going after a finding (libFuzzer fork mode): all reproducers are collected
+#   --seed N     libFuzzer's random seed (default: its own choice)
+#   --corpus DIR root of the stored corpora (default hardening/corpus; DIR/<Model>/)
 #   --cflags F   extra harness flags, e.g. "-DFUZZ_BOUNDED_STEPS=1" (see the knobs in fuzz_fmu.c)
 #   FMU...       default: build/ROVPlant.fmu build/ROVController.fmu (those that exist)
 #
@@ -23,7 +25,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 py="$root/.venv/bin/python"
 [ -x "$py" ] || py=python3
 
-mode=time time_s=60 runs=0 merge=0 parallel=0 campaign=0 work=/tmp/hardening-fuzz cflags=${FUZZ_CFLAGS:-}
+mode=time time_s=60 runs=0 merge=0 parallel=0 campaign=0 seed= corpus_root= work=/tmp/hardening-fuzz cflags=${FUZZ_CFLAGS:-}
 fmus=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -35,7 +37,9 @@ while [ $# -gt 0 ]; do
     --work) work=$2; shift 2 ;;
     --cflags) cflags=$2; shift 2 ;;
     --campaign) campaign=1; shift ;;
-    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
+    --seed) seed=$2; shift 2 ;;
+    --corpus) corpus_root=$2; shift 2 ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) fmus+=("$1"); shift ;;
   esac
@@ -77,7 +81,7 @@ build_one() {
 
 # Runs the fuzzer of one model; writes the summary line to DIR/<Model>/summary.
 run_one() {
-  local model=$1 dir="$work/$1" seeds="$root/hardening/corpus/$1" log rc=0
+  local model=$1 dir="$work/$1" seeds="${corpus_root:-$root/hardening/corpus}/$1" log rc=0
   mkdir -p "$seeds"
   rm -f "$dir"/crash-* "$dir"/timeout-* "$dir"/oom-* "$dir"/leak-* "$dir"/slow-unit-*
   # typical importer sessions as a head start (hardening/make_seeds.py)
@@ -89,6 +93,7 @@ run_one() {
     runs) args+=(-runs="$runs") ;;
     replay) args+=(-runs=0) ;;
   esac
+  [ -n "$seed" ] && args+=(-seed="$seed")
   [ $campaign = 1 ] && args+=(-fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1)
   # new inputs go into the first directory; the stored corpus only seeds
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=0 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \

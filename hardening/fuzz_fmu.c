@@ -501,6 +501,18 @@ static void op_setup(harness *h, reader *r, int slot)
         h->t[slot] = t0;
 }
 
+/* n elements copied into a heap block of exactly that size: ASan then sees an FMU that reads or
+ * writes past the count it was given (a stack array of MAX_N would hide that). */
+static void *exact(const void *src, size_t n, size_t size)
+{
+    void *p = malloc(n ? n * size : 1);
+    if (p == NULL)
+        abort();
+    if (n)
+        memcpy(p, src, n * size);
+    return p;
+}
+
 static void op_set_real(harness *h, reader *r, int slot)
 {
     size_t n = rd_u8(r) % (MAX_N + 1);
@@ -513,7 +525,11 @@ static void op_set_real(harness *h, reader *r, int slot)
         TRACE("slot %d set real vr %u (%s) = %.17g\n", slot, vr[i], vi[i] >= 0 ? fz_vars[vi[i]].name : "?", val[i]);
     }
     uint8_t nul = rd_u8(r);
-    CALL(h, slot, fmi2SetReal, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
+    fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+    double *xval = exact(val, n, sizeof *val);
+    CALL(h, slot, fmi2SetReal, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval);
+    free(xvr);
+    free(xval);
 }
 
 static void op_get_real(harness *h, reader *r, int slot)
@@ -524,7 +540,13 @@ static void op_get_real(harness *h, reader *r, int slot)
     int vi[MAX_N];
     pick_vrs(r, 'R', vr, typ, vi, n);
     uint8_t nul = rd_u8(r);
-    fmi2Status s = CALL(h, slot, fmi2GetReal, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
+    fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+    double *xval = malloc(n ? n * sizeof *val : 1);
+    fmi2Status s = CALL(h, slot, fmi2GetReal, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval);
+    if (n)
+        memcpy(val, xval, n * sizeof *val);
+    free(xvr);
+    free(xval);
     /* after an fmi2Error the values are only for debugging (FMI 2.0 section 2.1.3) */
     if (s == fmi2OK && CHECK_FINITE_OUTPUTS != 0 && !h->env[slot].errored && nul != 1 && nul != 2 &&
         (CHECK_FINITE_OUTPUTS == 1 || h->env[slot].fresh_step))
@@ -546,10 +568,14 @@ static void op_set_int(harness *h, reader *r, int slot, int boolean)
               vi[i] >= 0 ? fz_vars[vi[i]].name : "?", val[i]);
     }
     uint8_t nul = rd_u8(r);
+    fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+    int *xval = exact(val, n, sizeof *val);
     if (boolean)
-        CALL(h, slot, fmi2SetBoolean, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
+        CALL(h, slot, fmi2SetBoolean, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval);
     else
-        CALL(h, slot, fmi2SetInteger, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
+        CALL(h, slot, fmi2SetInteger, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval);
+    free(xvr);
+    free(xval);
 }
 
 static void op_get_int(harness *h, reader *r, int slot, int boolean)
@@ -560,8 +586,14 @@ static void op_get_int(harness *h, reader *r, int slot, int boolean)
     int val[MAX_N], vi[MAX_N];
     pick_vrs(r, boolean ? 'B' : 'I', vr, typ, vi, n);
     uint8_t nul = rd_u8(r);
-    fmi2Status s = boolean ? CALL(h, slot, fmi2GetBoolean, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val)
-                           : CALL(h, slot, fmi2GetInteger, nul == 1 ? NULL : vr, n, nul == 2 ? NULL : val);
+    fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+    int *xval = malloc(n ? n * sizeof *val : 1);
+    fmi2Status s = boolean ? CALL(h, slot, fmi2GetBoolean, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval)
+                           : CALL(h, slot, fmi2GetInteger, nul == 1 ? NULL : xvr, n, nul == 2 ? NULL : xval);
+    if (n)
+        memcpy(val, xval, n * sizeof *val);
+    free(xvr);
+    free(xval);
     if (boolean && s == fmi2OK && nul != 1 && nul != 2)
         for (size_t i = 0; i < n; i++)
             if (vi[i] >= 0 && fz_vars[vi[i]].type == 'B' && val[i] != fmi2True && val[i] != fmi2False)
@@ -580,9 +612,19 @@ static void op_string(harness *h, reader *r, int slot)
     if (f & 1) {
         for (size_t i = 0; i < n; i++)
             val[i] = (f & 2) ? NULL : "%s%s";
-        CALL(h, slot, fmi2SetString, (f & 4) ? NULL : vr, n, (f & 8) ? NULL : val);
+        fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+        fmi2String *xval = exact(val, n, sizeof *val);
+        CALL(h, slot, fmi2SetString, (f & 4) ? NULL : xvr, n, (f & 8) ? NULL : xval);
+        free(xvr);
+        free(xval);
     } else {
-        fmi2Status s = CALL(h, slot, fmi2GetString, (f & 4) ? NULL : vr, n, (f & 8) ? NULL : val);
+        fmi2ValueReference *xvr = exact(vr, n, sizeof *vr);
+        fmi2String *xval = exact(val, n, sizeof *val);
+        fmi2Status s = CALL(h, slot, fmi2GetString, (f & 4) ? NULL : xvr, n, (f & 8) ? NULL : xval);
+        if (n)
+            memcpy(val, xval, n * sizeof *val);
+        free(xvr);
+        free(xval);
         if (s == fmi2OK && !(f & 12))
             for (size_t i = 0; i < n; i++)
                 if (val[i] != NULL)
@@ -883,9 +925,18 @@ static int take_snapshot(harness *h, int slot, int outputs_only, snapshot *out)
         else if (fz_vars[i].type == 'B')
             vbo[nbo++] = fz_vars[i].vr;
     }
-    if (CALL(h, slot, fmi2GetReal, vre, (size_t)out->n_re, out->re) != fmi2OK ||
-        CALL(h, slot, fmi2GetInteger, vin, (size_t)out->n_in, out->in) != fmi2OK ||
-        CALL(h, slot, fmi2GetBoolean, vbo, (size_t)nbo, bo) != fmi2OK)
+    fmi2ValueReference *xre = exact(vre, (size_t)out->n_re, sizeof *vre), *xin = exact(vin, (size_t)out->n_in, sizeof *vin),
+                       *xbo = exact(vbo, (size_t)nbo, sizeof *vbo);
+    double *re = exact(out->re, (size_t)out->n_re, sizeof(double));
+    int *in = exact(out->in, (size_t)out->n_in, sizeof(int)), *b = exact(bo, (size_t)nbo, sizeof(int));
+    int ok = CALL(h, slot, fmi2GetReal, xre, (size_t)out->n_re, re) == fmi2OK &&
+             CALL(h, slot, fmi2GetInteger, xin, (size_t)out->n_in, in) == fmi2OK &&
+             CALL(h, slot, fmi2GetBoolean, xbo, (size_t)nbo, b) == fmi2OK;
+    memcpy(out->re, re, sizeof(double) * (size_t)out->n_re);
+    memcpy(out->in, in, sizeof(int) * (size_t)out->n_in);
+    memcpy(bo, b, sizeof(int) * (size_t)nbo);
+    free(xre), free(xin), free(xbo), free(re), free(in), free(b);
+    if (!ok)
         return -1;
     for (int i = 0; i < nbo; i++)
         out->in[out->n_in++] = bo[i];
