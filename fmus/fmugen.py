@@ -290,6 +290,9 @@ def c_vars_c(spec: ModelSpec) -> str:
         "    memset(p, 0, sizeof *p);",
         *starts,
         "}", "",
+        *([f"/* defined in the glue: checks a model block restored from an FMU state */",
+           f"int {spec.check_state}(const void *model, char *msg, size_t msg_len);", ""]
+          if spec.check_state else []),
         f"const fmu_model_desc {mid}_desc = {{",
         f'    "{mid}",',
         f"    {up}_GUID,",
@@ -300,7 +303,8 @@ def c_vars_c(spec: ModelSpec) -> str:
         f"    {1 if spec.cosimulation is not None else 0}, /* Co-Simulation */",
         f"    {1 if spec.model_exchange is not None else 0}, /* Model Exchange */",
         f"    {up}_N_STATES,",
-        f"    {spec.number_of_event_indicators}",
+        f"    {spec.number_of_event_indicators},",
+        f"    {spec.check_state or 'NULL'}",
         "};", ""])
 
 

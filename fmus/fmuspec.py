@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 #: Bump when the generated C layout or the GUID recipe changes (old FMU states become incompatible).
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 
 TYPES = ("Real", "Integer", "Boolean")
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
@@ -81,6 +81,7 @@ class ModelSpec:
     sources: list[str]
     headers: list[str]
     glue: str
+    check_state: str | None
     cosimulation: dict[str, Any] | None
     model_exchange: dict[str, Any] | None
     states: list[str]
@@ -161,6 +162,7 @@ def load_spec(path: Path) -> ModelSpec:
         sources=list(model.get("sources", [])),
         headers=list(model.get("headers", [])),
         glue=model.get("glue", ""),
+        check_state=model.get("check_state"),
         cosimulation=dict(cs) if cs is not None else None,
         model_exchange=({k: v for k, v in me.items() if k not in ("states", "numberOfEventIndicators")}
                         if me is not None else None),
@@ -170,6 +172,8 @@ def load_spec(path: Path) -> ModelSpec:
     )
     if not spec.glue:
         raise _fail(path, "[model] glue = \"<file>.c\" is required")
+    if spec.check_state is not None and not _C_IDENT_RE.match(spec.check_state):
+        raise _fail(path, f"[model] check_state = {spec.check_state!r} is not a C function name")
 
     raw_vars = raw.get("variable", [])
     if not raw_vars:

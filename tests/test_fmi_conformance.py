@@ -280,3 +280,30 @@ def test_logging_uses_declared_categories_and_honours_logging_off(unzipped: Path
     finally:
         on.free()
         off.free()
+
+
+@pytest.mark.parametrize("extreme", [1.7976931348623157e308, -1.7976931348623157e308, 1e200])
+def test_extreme_finite_inputs_never_give_non_finite_outputs_with_ok(unzipped: Path, extreme: float) -> None:
+    """Hardening finding H3: DBL_MAX in an input gave NaN outputs with fmi2OK.  Either the outputs
+    are finite, or the call that would expose them fails with fmi2Error and names the output."""
+    from fmpy.fmi1 import FMICallException
+    md = read_model_description(str(unzipped))
+    outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    for v in [w for w in md.modelVariables if w.causality == "input" and w.type == "Real"]:
+        inst = Instance(unzipped, name="extreme", logging_on=False)
+        try:
+            inst.fmu.setupExperiment(startTime=0.0)
+            inst.fmu.enterInitializationMode()
+            inst.fmu.setReal([v.valueReference], [extreme])
+            try:
+                inst.fmu.exitInitializationMode()
+                inst.fmu.doStep(0.0, float(md.defaultExperiment.stepSize))
+                values = inst.fmu.getReal([o.valueReference for o in outputs])
+            except FMICallException as e:
+                assert e.status == 3
+                assert any("not finite" in m or "non-finite" in m or "outside" in m for m in inst.log.errors()), \
+                    inst.log.text()
+            else:
+                assert all(math.isfinite(x) for x in values), (v.name, values)
+        finally:
+            inst.free()

@@ -171,7 +171,7 @@ def test_non_finite_parameter_is_refused_before_initialization(inst: Instance) -
 
 @pytest.mark.parametrize("params, names", [
     ({"p1": 0.0}, "p1"), ({"p1": -3000.0}, "p1"), ({"p6": 0.0}, "p6"), ({"p6": -1.0}, "p6"),
-    ({"T_max": 0.0}, "T_max"), ({"T_max": -5.0}, "T_max"), ({"h_max": 0.0}, "h_max"),
+    ({"T_max": 0.0}, "T_max"), ({"T_max": -5.0}, "T_max"),
     ({"fault_type": 2, "fault_thruster": 1, "fault_tau": 0.0}, "fault_tau"),
     ({"fault_type": 2, "fault_thruster": 1, "fault_tau": -1.0}, "fault_tau"),
 ])
@@ -196,6 +196,23 @@ def test_fault_thruster_outside_0_to_4_is_refused(inst: Instance, value: int) ->
     assert "outside its declared range [0, 4]" in msg, msg
     assert inst.get1("fault_thruster") == 0
     inst.fmu.exitInitializationMode()
+
+
+@pytest.mark.parametrize("h_max", [0.0, -1e-3, 1e-10, 4.9e-324])
+def test_h_max_below_1e_9_is_refused(inst: Instance, h_max: float) -> None:
+    inst.fmu.setupExperiment(startTime=0.0)
+    expect_error(inst.log, inst.set, h_max=h_max, contains="h_max")
+
+
+@pytest.mark.parametrize("h, h_max", [(1e300, 1e-3), (1e5, 1e-3), (0.1, 1e-9)])
+def test_a_step_needing_more_than_1e7_sub_steps_is_refused_not_hung(inst: Instance, h: float, h_max: float) -> None:
+    """Hardening finding H1: a garbage step size used to hang the importer."""
+    inst.init(h_max=h_max)
+    msg = expect_error(inst.log, inst.fmu.doStep, 0.0, h, contains="sub-steps")
+    assert "h_max" in msg
+    inst.fmu.reset()
+    inst.init()
+    inst.fmu.doStep(0.0, 100.0)     # 1e5 sub-steps: a long step is still fine
 
 
 # ---- stepping -----------------------------------------------------------------------------------

@@ -3,6 +3,7 @@ another process), fmi2Reset restores start values and time, instances do not int
 
 from __future__ import annotations
 
+import math
 import ctypes
 import subprocess
 import sys
@@ -302,3 +303,58 @@ def test_instances_stepped_from_two_threads_at_once_equal_solo_runs(unzipped: Pa
         t.join()
     assert not errors, errors
     assert _same(results["t1"], reference) and _same(results["t2"], reference)
+
+
+def test_tampered_state_bytes_are_refused_before_use(inst: Instance) -> None:
+    """Hardening finding H2: a deserialized state with a corrupted offset made fmi2SetFMUstate read
+    out of bounds.  Every header field, the checksum and the model block are checked first."""
+    import struct
+    run(inst, 0, 5)
+    state = inst.fmu.getFMUstate()
+    good = inst.fmu.serializeFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+
+    def patched(offset: int, fmt: str, value) -> bytes:
+        b = bytearray(good)
+        struct.pack_into(fmt, b, offset, value)
+        return bytes(b)
+
+    cases = {
+        "vars_offset": patched(24, "<Q", 1 << 40),
+        "model_offset": patched(40, "<Q", 1 << 40),
+        "payload bit flip": good[:-20] + bytes([good[-20] ^ 1]) + good[-19:],
+        "padding grown": good + b"\0" * 16,  # size is fine, but must not change anything: accepted below
+    }
+    for what, data in cases.items():
+        if what == "padding grown":
+            s = inst.fmu.deSerializeFMUstate(data)     # extra trailing bytes are ignored, not read as state
+            inst.fmu.freeFMUstate(s)
+            continue
+        expect_error(inst.log, inst.fmu.deSerializeFMUstate, data)
+    before = inst.get(*OUT)
+    inst.fmu.doStep(5 * H, H)
+    assert inst.get(*OUT) != before                  # the instance was never touched
+
+
+def _fnv1a(data: bytes, h: int = 14695981039346656037) -> int:
+    for byte in data:
+        h = ((h ^ byte) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def test_a_consistent_but_impossible_model_state_is_refused(inst: Instance) -> None:
+    """Even with a correct checksum, a plant block with a NaN state is not restored (check_state)."""
+    import struct
+    run(inst, 0, 5)
+    x = inst.get1("x")
+    state = inst.fmu.getFMUstate()
+    b = bytearray(inst.fmu.serializeFMUstate(state))
+    inst.fmu.freeFMUstate(state)
+    vars_off, vars_size, model_off, model_size = struct.unpack_from("<QQQQ", b, 24)
+    model = bytes(b[model_off:model_off + model_size])
+    pos = model.find(struct.pack("<d", x))                 # z[0] inside the rov_plant block
+    assert pos >= 0
+    struct.pack_into("<d", b, model_off + pos, math.nan)
+    checksum = _fnv1a(bytes(b[model_off:model_off + model_size]), _fnv1a(bytes(b[vars_off:vars_off + vars_size])))
+    struct.pack_into("<Q", b, 56, checksum)
+    expect_error(inst.log, inst.fmu.deSerializeFMUstate, bytes(b), contains="impossible model state")

@@ -102,6 +102,8 @@ static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *ms
     rov_plant *m = (rov_plant *)model;
     const int was_latched = m->fault_latched;
     m->t = t; /* the importer's communication point (checked by the layer) is the time base */
+    /* a garbage step (h = 1e300) would run for ever: refuse it (ROV_PLANT_MAX_SUBSTEPS, finding H1) */
+    if (rov_plant_check_step(m, h, msg, msg_len) != 0) return -1;
     if (rov_plant_step(m, h) != 0) {
         /* rov_plant_step keeps the old state; name the culprit if eq. (1) already overflows there */
         double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ];
@@ -120,6 +122,34 @@ static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *ms
     if (!was_latched && m->fault_latched)
         fmu_log_event(ctx, "fault of thruster %d (type %d) in effect from t = %.17g s, T_pre = %g N",
                       m->par.fault_thruster, m->par.fault_type, m->par.fault_time, m->T_pre);
+    return 0;
+}
+
+/* A plant block from an FMU state (possibly a file): everything rov_plant_step relies on. */
+int ROVPlant_check_state(const void *model, char *msg, size_t msg_len) {
+    const rov_plant *m = (const rov_plant *)model;
+    int i;
+    if (rov_plant_check_params(&m->par, msg, msg_len) != 0) return -1;
+    if (!(m->par.h_max >= 1e-9)) {
+        snprintf(msg, msg_len, "h_max = %g is below 1e-9 s", m->par.h_max);
+        return -1;
+    }
+    for (i = 0; i < ROV_PLANT_NZ; i++) {
+        if (!isfinite(m->z[i])) {
+            snprintf(msg, msg_len, "state %s = %g is not finite", state_names[i], m->z[i]);
+            return -1;
+        }
+    }
+    for (i = 0; i < ROV_PLANT_NT; i++) {
+        if (!isfinite(m->T_cmd[i])) {
+            snprintf(msg, msg_len, "command T%d = %g is not finite", i + 1, m->T_cmd[i]);
+            return -1;
+        }
+    }
+    if (!isfinite(m->t) || !isfinite(m->T_pre) || (m->fault_latched != 0 && m->fault_latched != 1)) {
+        snprintf(msg, msg_len, "time %g, T_pre %g or fault latch %d impossible", m->t, m->T_pre, m->fault_latched);
+        return -1;
+    }
     return 0;
 }
 

@@ -352,6 +352,23 @@ static int build_model(fmu_instance *c, const char *fn) {
     return 0;
 }
 
+/* Outputs the importer reads must be finite: OMSimulator aborts on NaN, and a NaN fed to the next
+ * FMU spreads silently.  0 (logged, outputs marked stale so every read reports it) if one is not. */
+static int outputs_finite(fmu_instance *c, const char *fn) {
+    const fmu_model_desc *d = c->model->desc;
+    for (size_t i = 0; i < d->n_vars; i++) {
+        const fmu_var_info *v = &d->vars[i];
+        if (v->type == FMU_REAL && v->causality == FMU_CAUS_OUTPUT && !isfinite(*real_at(c->vars, v))) {
+            LOG_ERR(c, "%s: output %s = %g is not finite at t = %.17g (an input or parameter far outside "
+                       "the model's range?)",
+                    fn, v->name, *real_at(c->vars, v), c->time);
+            c->dirty = 1;
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* Make vars' outputs current: build the model lazily in initialization mode, push inputs, pull
  * outputs. */
 static int refresh(fmu_instance *c, const char *fn) {
@@ -360,6 +377,7 @@ static int refresh(fmu_instance *c, const char *fn) {
         c->model->inputs(c->mdata, c->vars);
         c->model->outputs(c->mdata, c->vars, c->time);
         c->dirty = 0;
+        if (!outputs_finite(c, fn)) return -1;
     }
     return 0;
 }
@@ -539,7 +557,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
         return fmi2Error;
     }
     c->dirty = 1;
-    refresh(c, "fmi2ExitInitializationMode");
+    if (refresh(c, "fmi2ExitInitializationMode") != 0) {
+        c->state = ST_ERROR;
+        return fmi2Error;
+    }
     c->state = c->type == fmi2CoSimulation ? ST_STEP_COMPLETE : ST_EVENT_MODE;
     return fmi2OK;
 }
@@ -729,7 +750,7 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 /* ---------------------------------------------------------------------------------------------- */
 
 #define SNAP_MAGIC "FMU2SNAP"
-#define SNAP_LAYOUT 1u
+#define SNAP_LAYOUT 2u
 #define SNAP_BYTE_ORDER 0x01020304u
 
 typedef struct {
@@ -739,6 +760,7 @@ typedef struct {
     uint64_t total_size;   /* whole block, header included */
     uint64_t vars_offset, vars_size;
     uint64_t model_offset, model_size;
+    uint64_t checksum;     /* FNV-1a over vars and model: catches truncated, padded, flipped bytes */
     char guid[64];         /* the model's GUID, NUL-padded */
     char model_identifier[64];
     int32_t fmu_type, fsm_state, initialized, dirty, stop_defined, tol_defined;
@@ -747,14 +769,39 @@ typedef struct {
 
 static size_t align16(size_t n) { return (n + 15u) & ~(size_t)15u; }
 
-static size_t snap_size(const fmu_model *M) {
-    return align16(align16(sizeof(snap_header)) + M->desc->vars_size) + align16(M->model_size);
+static size_t snap_vars_offset(void) { return align16(sizeof(snap_header)); }
+static size_t snap_model_offset(const fmu_model *M) { return align16(snap_vars_offset() + M->desc->vars_size); }
+static size_t snap_size(const fmu_model *M) { return snap_model_offset(M) + align16(M->model_size); }
+
+static uint64_t fnv1a(uint64_t h, const unsigned char *p, size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        h ^= p[i];
+        h *= 1099511628211u;
+    }
+    return h;
 }
 
-/* Check a block claims to be a state of this model and type; reason in *why. */
-static int snap_valid(const fmu_instance *c, const void *blk, size_t size, const char **why) {
+static uint64_t snap_checksum(const fmu_model *M, const unsigned char *blk) {
+    uint64_t h = 14695981039346656037u;
+    h = fnv1a(h, blk + snap_vars_offset(), M->desc->vars_size);
+    return fnv1a(h, blk + snap_model_offset(M), M->model_size);
+}
+
+static int valid_fsm_state(int32_t st, int32_t type) {
+    const int32_t common = ST_INSTANTIATED | ST_INIT_MODE | ST_TERMINATED | ST_ERROR;
+    const int32_t own = type == (int32_t)fmi2CoSimulation ? (ST_STEP_COMPLETE | ST_STEP_FAILED)
+                                                          : (ST_EVENT_MODE | ST_CONT_MODE);
+    return st != 0 && (st & (st - 1)) == 0 && (st & (common | own)) != 0; /* exactly one legal bit */
+}
+
+/* Check that a block is a state of this model and interface type, fully: every header field, the
+ * checksum, the values of the variables, and the model's own check of its block.  Bytes may come
+ * from a file or another process, so nothing in them is trusted before this passed. */
+static int snap_valid(const fmu_instance *c, const void *blk, size_t size, const char **why, char *msg,
+                      size_t msg_len) {
     snap_header h;
     const fmu_model *M = c->model;
+    const unsigned char *b = (const unsigned char *)blk;
     if (size < sizeof h) {
         *why = "too short to be an FMU state";
         return 0;
@@ -763,12 +810,63 @@ static int snap_valid(const fmu_instance *c, const void *blk, size_t size, const
     if (memcmp(h.magic, SNAP_MAGIC, 8) != 0) *why = "not an FMU state of this layer (bad magic)";
     else if (h.byte_order != SNAP_BYTE_ORDER) *why = "written on a machine of other byte order";
     else if (h.layout != SNAP_LAYOUT) *why = "written by another layout version";
-    else if (strncmp(h.guid, M->desc->guid, sizeof h.guid) != 0) *why = "belongs to another model or GUID";
-    else if (h.total_size != snap_size(M) || size < h.total_size || h.vars_size != M->desc->vars_size ||
-             h.model_size != M->model_size)
-        *why = "its size does not match this model";
+    else if (memchr(h.guid, '\0', sizeof h.guid) == NULL || strcmp(h.guid, M->desc->guid) != 0)
+        *why = "belongs to another model or GUID";
+    else if (h.total_size != snap_size(M) || size < snap_size(M) || h.vars_size != M->desc->vars_size ||
+             h.model_size != M->model_size || h.vars_offset != snap_vars_offset() ||
+             h.model_offset != snap_model_offset(M))
+        *why = "its sizes or offsets do not match this model";
     else if (h.fmu_type != (int32_t)c->type) *why = "was taken from an instance of the other fmuType";
-    else return 1;
+    else if (!valid_fsm_state(h.fsm_state, h.fmu_type) || (h.initialized & ~1) || (h.dirty & ~1) ||
+             (h.stop_defined & ~1) || (h.tol_defined & ~1) || !isfinite(h.time) || !isfinite(h.start_time) ||
+             !isfinite(h.stop_time) || !isfinite(h.tolerance))
+        *why = "its header holds impossible values";
+    else if (snap_checksum(M, b) != h.checksum) *why = "its content is damaged (checksum mismatch)";
+    else {
+        /* the variables must be values fmi2Set* would have accepted */
+        const fmu_model_desc *d = M->desc;
+        const unsigned char *vars = b + snap_vars_offset();
+        for (size_t i = 0; i < d->n_vars; i++) {
+            const fmu_var_info *v = &d->vars[i];
+            double x;
+            if (v->type == FMU_REAL) {
+                memcpy(&x, vars + v->offset, sizeof x);
+                if (!isfinite(x) && (v->causality == FMU_CAUS_INPUT || v->causality == FMU_CAUS_PARAMETER)) {
+                    snprintf(msg, msg_len, "%s is not finite", v->name);
+                    *why = msg;
+                    return 0;
+                }
+            } else {
+                int k;
+                memcpy(&k, vars + v->offset, sizeof k);
+                x = (double)k;
+            }
+            if (v->type != FMU_BOOLEAN && ((v->has_min && x < v->min) || (v->has_max && x > v->max))) {
+                snprintf(msg, msg_len, "%s = %g is outside its declared range", v->name, x);
+                *why = msg;
+                return 0;
+            }
+        }
+        if (h.initialized && M->desc->check_state != NULL) {
+            /* a copy: the block may be unaligned (serialized bytes) */
+            void *tmp = mem_alloc(&c->cb, M->model_size > 0 ? M->model_size : 1);
+            int bad;
+            char reason[MSG_LEN] = "";
+            if (tmp == NULL) {
+                *why = "out of memory";
+                return 0;
+            }
+            memcpy(tmp, b + snap_model_offset(M), M->model_size);
+            bad = M->desc->check_state(tmp, reason, sizeof reason) != 0;
+            mem_free(&c->cb, tmp);
+            if (bad) {
+                snprintf(msg, msg_len, "holds an impossible model state: %s", reason);
+                *why = msg;
+                return 0;
+            }
+        }
+        return 1;
+    }
     return 0;
 }
 
@@ -780,9 +878,9 @@ static void snap_fill(const fmu_instance *c, unsigned char *blk) {
     h.byte_order = SNAP_BYTE_ORDER;
     h.layout = SNAP_LAYOUT;
     h.total_size = snap_size(M);
-    h.vars_offset = align16(sizeof(snap_header));
+    h.vars_offset = snap_vars_offset();
     h.vars_size = M->desc->vars_size;
-    h.model_offset = align16(h.vars_offset + h.vars_size);
+    h.model_offset = snap_model_offset(M);
     h.model_size = M->model_size;
     strncpy(h.guid, M->desc->guid, sizeof h.guid - 1);
     strncpy(h.model_identifier, M->desc->model_identifier, sizeof h.model_identifier - 1);
@@ -796,16 +894,20 @@ static void snap_fill(const fmu_instance *c, unsigned char *blk) {
     h.start_time = c->start_time;
     h.stop_time = c->stop_time;
     h.tolerance = c->tolerance;
-    memcpy(blk, &h, sizeof h);
+    memset(blk, 0, snap_size(M)); /* padding included: same state, same bytes */
     memcpy(blk + h.vars_offset, c->vars, h.vars_size);
     memcpy(blk + h.model_offset, c->mdata, h.model_size);
+    h.checksum = snap_checksum(M, blk);
+    memcpy(blk, &h, sizeof h);
 }
 
+/* Only after snap_valid: offsets and sizes are this model's, not the stored ones. */
 static void snap_restore(fmu_instance *c, const unsigned char *blk) {
     snap_header h;
+    const fmu_model *M = c->model;
     memcpy(&h, blk, sizeof h);
-    memcpy(c->vars, blk + h.vars_offset, h.vars_size);
-    memcpy(c->mdata, blk + h.model_offset, h.model_size);
+    memcpy(c->vars, blk + snap_vars_offset(), M->desc->vars_size);
+    memcpy(c->mdata, blk + snap_model_offset(M), M->model_size);
     c->state = h.fsm_state;
     c->initialized = h.initialized;
     c->dirty = h.dirty;
@@ -826,7 +928,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     blk = (unsigned char *)(*FMUstate);
     if (blk != NULL) { /* the standard lets the importer pass a state to be overwritten */
         const char *why;
-        if (!snap_valid(c, blk, snap_size(c->model), &why)) {
+        char msg[MSG_LEN];
+        if (!snap_valid(c, blk, snap_size(c->model), &why, msg, sizeof msg)) {
             LOG_ERR(c, "fmi2GetFMUstate: *FMUstate is not NULL and %s", why);
             return fmi2Error;
         }
@@ -844,9 +947,10 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
     const char *why;
+    char msg[MSG_LEN];
     ENTER("fmi2SetFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2SetFMUstate", FMUstate);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why)) {
+    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
         LOG_ERR(c, "fmi2SetFMUstate: the state %s", why);
         return fmi2Error;
     }
@@ -864,10 +968,11 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
     const char *why;
+    char msg[MSG_LEN];
     ENTER("fmi2SerializedFMUstateSize", M_FMUSTATE);
     REQUIRE_PTR("fmi2SerializedFMUstateSize", FMUstate);
     REQUIRE_PTR("fmi2SerializedFMUstateSize", size);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why)) {
+    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
         LOG_ERR(c, "fmi2SerializedFMUstateSize: the state %s", why);
         return fmi2Error;
     }
@@ -878,10 +983,11 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate,
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                  size_t size) {
     const char *why;
+    char msg[MSG_LEN];
     ENTER("fmi2SerializeFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2SerializeFMUstate", FMUstate);
     REQUIRE_PTR("fmi2SerializeFMUstate", serializedState);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why)) {
+    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
         LOG_ERR(c, "fmi2SerializeFMUstate: the state %s", why);
         return fmi2Error;
     }
@@ -897,11 +1003,12 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     const char *why;
+    char msg[MSG_LEN];
     void *blk;
     ENTER("fmi2DeSerializeFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2DeSerializeFMUstate", serializedState);
     REQUIRE_PTR("fmi2DeSerializeFMUstate", FMUstate);
-    if (!snap_valid(c, serializedState, size, &why)) {
+    if (!snap_valid(c, serializedState, size, &why, msg, sizeof msg)) {
         LOG_ERR(c, "fmi2DeSerializeFMUstate: the bytes %s", why);
         return fmi2Error;
     }
@@ -980,6 +1087,10 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fm
     c->time = tc + h;
     c->model->outputs(c->mdata, c->vars, c->time);
     c->dirty = 0;
+    if (!outputs_finite(c, "fmi2DoStep")) {
+        c->state = ST_ERROR;
+        return fmi2Error;
+    }
     return fmi2OK;
 }
 
@@ -1056,6 +1167,10 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *eventInfo) {
         has_next = c->model->event_update(c, c->mdata, c->time, &t_next);
     c->model->outputs(c->mdata, c->vars, c->time);
     c->dirty = 0;
+    if (!outputs_finite(c, "fmi2NewDiscreteStates")) {
+        c->state = ST_ERROR;
+        return fmi2Error;
+    }
     eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;

@@ -64,6 +64,10 @@ typedef struct {
     int has_cs, has_me;
     size_t n_states;          /* Model Exchange continuous states */
     size_t n_event_indicators;
+    /* Optional (NULL unless the spec names it: [model] check_state = "<Model>_check_state"):
+     * checks a model block restored from an FMU state (bytes that may come from a file) before it
+     * is used: indices in range, numbers finite.  0 if usable, else -1 and the reason in msg. */
+    int (*check_state)(const void *model, char *msg, size_t msg_len);
 } fmu_model_desc;
 
 /* The instance, as the model sees it: only for logging and for the resource directory. */
