@@ -31,11 +31,12 @@ SEEDS: dict[str, bytes] = {
 }
 
 
-# Reproducers of open findings (hardening-findings.md); not seeds while open, they crash at once.
-KNOWN_DEFECTS: dict[str, bytes] = {
+# Reproducers of fixed findings (hardening-findings.md), kept as seeds so that they stay fixed.
+SEEDS.update({
     "H2_state_offset": bytes([1, INIT, STEPS, 5, GET_STATE, 0, SERIALIZE, 0, DESERIALIZE, 0x81, 1])
     + word_mutation(24, 1 << 30) + bytes([STEPS, 3]),
-}
+    "H1_huge_step": bytes([1, INIT, STEP, 6, 255, 9, 0]),  # t exact; rd_step 255 -> rd_real case 9: 1e300
+})
 
 
 def main(argv: list[str]) -> int:

@@ -23,13 +23,9 @@ from testsupport import ROOT, defined_models, fmu_dir  # noqa: E402
 FUZZ = ROOT / "hardening" / "fuzz.sh"
 SELFTEST = ROOT / "hardening" / "selftest"
 
-# Harness knobs for findings still open in /work/notes/hardening-findings.md (H1: unbounded
-# sub-stepping of a huge step; H3: non-finite controller outputs at initialisation).  Remove a flag
-# when its finding is fixed.
-OPEN_FINDING_FLAGS = {
-    "ROVPlant": "-DFUZZ_BOUNDED_STEPS=1",
-    "ROVController": "-DFUZZ_BOUNDED_STEPS=1 -DCHECK_FINITE_OUTPUTS=2",
-}
+# Harness knobs (-D... of fuzz_fmu.c) for findings still open in /work/notes/hardening-findings.md,
+# by model; H1-H3 are fixed, so none.  Add one here only with its finding's id.
+OPEN_FINDING_FLAGS: dict[str, str] = {}
 
 pytestmark = pytest.mark.skipif(shutil.which("clang") is None, reason="clang (with libclang-rt-14-dev) not installed")
 
