@@ -355,6 +355,23 @@ def documentation(spec: ModelSpec) -> str:
                 f"<td>{e(_fmt(v.start)) if v.start is not None else ''}</td><td>{e(v.unit or '')}</td>"
                 f"<td>{e(rng)}</td><td>{e(v.description)}</td></tr>")
         parts.append("</table>")
+    parts.append("<h2>FMI behaviour (shared layer)</h2><ul>")
+    behaviour = [
+        "Co-Simulation: inputs are held constant over a communication step; <code>fmi2DoStep</code> needs "
+        "<code>h &gt; 0</code> and a <code>currentCommunicationPoint</code> equal to the FMU time within a "
+        "relative tolerance of 1e-9 (accumulated rounding such as 0.30000000000000004 is fine; a skipped or "
+        "repeated step is refused). A stop time given to <code>fmi2SetupExperiment</code> is enforced.",
+        "Every refused call (wrong state, bad argument, unknown value reference, wrong type, a variable that "
+        "cannot be set now, NaN/Inf, a value outside min/max) returns <code>fmi2Error</code> with the reason "
+        "logged and changes nothing. Invalid parameters at <code>fmi2ExitInitializationMode</code> or a "
+        "failing step move the instance to the Error state; <code>fmi2Reset</code> or "
+        "<code>fmi2SetFMUstate</code> recover it. Outputs are never returned non-finite.",
+        "FMU state: <code>fmi2GetFMUstate</code>/<code>fmi2SetFMUstate</code> are deep copies; serialized "
+        "states are plain bytes with a versioned, checksummed header, restorable in another process.",
+        "Errors are always reported through the logger; other messages only when debug logging enables their "
+        "category.",
+    ]
+    parts += [f"<li>{b}</li>" for b in behaviour] + ["</ul>"]
     parts.append("<h2>Log categories</h2><ul>")
     for name, desc in LOG_CATEGORIES:
         parts.append(f"<li><code>{name}</code>: {e(desc)}</li>")
