@@ -2,7 +2,8 @@
 
 ``failing_fmu(fmu, out, fail_at)`` rebuilds the FMU from its sources with its own ``fmi2DoStep``
 renamed (objcopy) and a wrapper in front that answers ``fmi2Error`` for every step from
-``fail_at`` on, with or without a log message: the FMU is otherwise unchanged (same GUID, same
+``fail_at`` on, without a log message, and notes what the master calls after that (a file named at
+build time): the FMU is otherwise unchanged (same GUID, same
 modelDescription), so to a master it is a real FMU that fails mid-run.
 ``corrupt_binary(fmu, out)`` keeps the archive valid but replaces the shared object by garbage.
 """
@@ -19,16 +20,46 @@ from fmu_info import describe  # noqa: E402
 from sanbuild import FMI_HEADERS, BuildError  # noqa: E402
 
 _WRAPPER = r"""
+#include <stdio.h>
 #include "fmi2Functions.h"
 fmi2Status hardening_inner_fmi2DoStep(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
-/* a deliberately broken step: fmi2Error from FAIL_AT on (the fault-injection copy of the tests) */
+void hardening_inner_fmi2FreeInstance(fmi2Component);
+fmi2Status hardening_inner_fmi2Terminate(fmi2Component);
+
+/* What the master did to this FMU, one line a call, so a test can check it (CALL_LOG "" = none). */
+static void note(const char *what, double t)
+{
+    FILE *f;
+    if (CALL_LOG[0] == 0 || (f = fopen(CALL_LOG, "a")) == NULL)
+        return;
+    fprintf(f, "%s %.17g\n", what, t);
+    fclose(f);
+}
+
+/* the deliberately broken step: fmi2Error from FAIL_AT on, without a word in the log */
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior)
 {
-    if (t + 0.5 * h >= FAIL_AT)
+    if (t + 0.5 * h >= FAIL_AT) {
+        note("dostep-error", t);
         return fmi2Error;
+    }
     return hardening_inner_fmi2DoStep(c, t, h, no_set_prior);
 }
+
+FMI2_Export fmi2Status fmi2Terminate(fmi2Component c)
+{
+    note("terminate", 0.0);
+    return hardening_inner_fmi2Terminate(c);
+}
+
+FMI2_Export void fmi2FreeInstance(fmi2Component c)
+{
+    note("free", 0.0);
+    hardening_inner_fmi2FreeInstance(c);
+}
 """
+
+WRAPPED = ("fmi2DoStep", "fmi2Terminate", "fmi2FreeInstance")
 
 
 def _run(cmd: list[str]) -> None:
@@ -44,8 +75,9 @@ def _repack(unpacked: Path, target: Path) -> None:
                 z.write(f, f.relative_to(unpacked).as_posix())
 
 
-def failing_fmu(fmu: Path, out: Path, fail_at: float) -> Path:
-    """out/<name>.fmu: `fmu` whose fmi2DoStep returns fmi2Error for steps starting at >= fail_at."""
+def failing_fmu(fmu: Path, out: Path, fail_at: float, call_log: Path | None = None) -> Path:
+    """out/<name>.fmu: `fmu` whose fmi2DoStep returns fmi2Error for steps starting at >= fail_at.
+    With call_log, each refused step, fmi2Terminate and fmi2FreeInstance appends a line there."""
     work = out / (Path(fmu).stem + ".broken")
     if work.exists():
         shutil.rmtree(work)
@@ -57,10 +89,12 @@ def failing_fmu(fmu: Path, out: Path, fail_at: float) -> Path:
         o = objs / f"{k}.o"
         _run(["gcc", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", *inc, "-c",
               str(info.unpacked / "sources" / src), "-o", str(o)])
-        _run(["objcopy", "--redefine-sym", "fmi2DoStep=hardening_inner_fmi2DoStep", str(o)])
+        _run(["objcopy", *[a for f in WRAPPED for a in ("--redefine-sym", f"{f}=hardening_inner_{f}")], str(o)])
     wrapper = work / "wrapper.c"
     wrapper.write_text(_WRAPPER)
-    _run(["gcc", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", f"-DFAIL_AT={fail_at!r}", *inc, "-c",
+    log_literal = '"' + str(call_log or "").replace("\\", "\\\\").replace('"', '\\"') + '"'
+    _run(["gcc", "-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", f"-DFAIL_AT={fail_at!r}",
+          f"-DCALL_LOG={log_literal}", *inc, "-c",
           str(wrapper), "-o", str(objs / "wrapper.o")])
     _run(["gcc", "-shared", *map(str, sorted(objs.glob("*.o"))), "-lm", "-o", str(info.binary)])
     target = out / Path(fmu).name

@@ -10,8 +10,7 @@
 #
 # The ASan+UBSan FMUs are rebuilt from each FMU's sources/ (hardening/sanbuild.py: clang -O1 -g
 # -fsanitize=address,undefined -fno-sanitize-recover=all).  The FMU pytest suites load them into
-# Python with LD_PRELOAD of clang's ASan runtime, from a copy of the tests whose build/ holds the
-# sanitized FMUs.  Any sanitizer report or valgrind error fails the run.  One summary line a check.
+# Python with LD_PRELOAD of clang's ASan runtime (ROV_FMU_DIR/HARDENING_FMU_DIR point them there).  Any sanitizer report or valgrind error fails the run.  One summary line a check.
 set -euo pipefail
 shopt -s inherit_errexit
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -56,24 +55,19 @@ else
   fail "asan+ubsan closed loop"
 fi
 
-# 2. FMU test suites against the ASan+UBSan builds (Python with the ASan runtime preloaded)
-tree="$work/tree"
-rm -rf "$tree"; mkdir -p "$tree/build"
-for d in tests hardening fmus plant_c controller_c; do
-  [ -d "$root/$d" ] && cp -r "$root/$d" "$tree/$d"
-done
-cp "$work/asan/ROVPlant.fmu" "$work/asan/ROVController.fmu" "$tree/build/"
+# 2. FMU test suites against the ASan+UBSan builds (Python with the ASan runtime preloaded; the suites
+#    take their FMUs from ROV_FMU_DIR / HARDENING_FMU_DIR)
 suites=(tests/test_hardening_misuse.py)
 if [ $quick = 0 ]; then
-  for t in tests/test_fmi_misuse.py tests/test_fmi_state.py tests/test_fmi_plant.py; do
-    [ -f "$tree/$t" ] && suites+=("$t")
+  for t in tests/test_fmi_misuse.py tests/test_fmi_state.py tests/test_fmi_plant.py tests/test_fmi_conformance.py; do
+    [ -f "$root/$t" ] && suites+=("$t")
   done
 fi
 asan_rt=$(clang -print-file-name=libclang_rt.asan-x86_64.so)
 # packaging checks of the shipped binary (dependencies, .data/.bss) say nothing about a rebuilt one
 not_for_rebuilt="not test_binary_is_self_contained and not test_no_writable_globals"
-if (cd "$tree" && LD_PRELOAD="$asan_rt" ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:halt_on_error=1 \
-    UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 HARDENING_FMU_DIR="$tree/build" \
+if (cd "$root" && LD_PRELOAD="$asan_rt" ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:halt_on_error=1 \
+    UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 HARDENING_FMU_DIR="$work/asan" ROV_FMU_DIR="$work/asan" \
     "$py" -m pytest -q -p no:cacheprovider "${suites[@]}" -k "$not_for_rebuilt" >"$work/asan-pytest.log" 2>&1); then
   summary "asan+ubsan pytest (${suites[*]}): $(tail -n 1 "$work/asan-pytest.log")"
 else

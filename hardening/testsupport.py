@@ -1,7 +1,7 @@
 """Shared pieces of tests/test_hardening_*.py: which FMUs the repository defines, where their built
 archives are, and unpacked private copies of them (build/ is rebuilt by others at any time).
 
-HARDENING_FMU_DIR points the suite at other builds of the same FMUs (the sanitizer run uses it).
+HARDENING_FMU_DIR (or ROV_FMU_DIR) points the suite at other builds of the same FMUs (sanitizers).
 """
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ from fmu_info import FmuInfo, describe  # noqa: E402
 
 
 def fmu_dir() -> Path:
-    return Path(os.environ.get("HARDENING_FMU_DIR", ROOT / "build"))
+    """HARDENING_FMU_DIR, else ROV_FMU_DIR (the FMI suites' variable), else build/."""
+    return Path(os.environ.get("HARDENING_FMU_DIR") or os.environ.get("ROV_FMU_DIR") or ROOT / "build")
 
 
 def defined_models() -> list[str]:

@@ -70,11 +70,16 @@ def test_unusable_plant_fmu_is_one_clear_error(fmus: Path, tmp_path: Path, kind:
 def test_fmi2error_mid_run_stops_with_the_time_and_keeps_partial_results(fmus: Path, tmp_path: Path,
                                                                         which: str, fail_at: float) -> None:
     name = {"plant": "ROVPlant", "controller": "ROVController"}[which]
-    broken = failing_fmu(fmus / f"{name}.fmu", tmp_path / "broken", fail_at)
+    calls = tmp_path / "calls.log"
+    broken = failing_fmu(fmus / f"{name}.fmu", tmp_path / "broken", fail_at, call_log=calls)
     out = tmp_path / "out"
     p = cosim(*run_args(fmus, out, **{which: broken}))
     line = assert_clear_failure(p, which, f"t={fail_at:g}")
     assert "fmi2Error" in line
+    # after fmi2Error the master stops calling the FMU (no second step, no fmi2Terminate, which the
+    # FMI 2.0 state machine forbids in the Error state) but still frees it, once
+    events = [ln.split()[0] for ln in calls.read_text().splitlines()]
+    assert events == ["dostep-error", "free"], events
     with open(out / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     times = [float(r["time"]) for r in rows]

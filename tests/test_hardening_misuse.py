@@ -658,3 +658,42 @@ def test_instantiate_free_cycles_give_all_memory_back(lib: Library, info: FmuInf
         inst.free_state(s)
         inst.free()
     assert cb.live_blocks == 0
+
+
+def test_serialized_state_restores_in_another_process(lib: Library, info: FmuInfo, step: float,
+                                                      tmp_path: Path) -> None:
+    """Serialized bytes are pointer-free: a second process continues bit-identically
+    (Reference-FMUs#635 crashed there)."""
+    a, _ = new(lib, info)
+    try:
+        a.initialize()
+        for k in range(30):
+            assert a.do_step(k * step, step) == F.fmi2OK
+        _, s = a.get_state()
+        st, data = a.serialize(s)
+        assert st == F.fmi2OK
+        a.free_state(s)
+        for k in range(30, 60):
+            assert a.do_step(k * step, step) == F.fmi2OK
+        here = [x.hex() for x in values(a, info, "output")[0]]
+    finally:
+        a.free()
+    (tmp_path / "state.bin").write_bytes(data)
+    outs = [v.vr for v in info.vars_where(type="Real", causality="output")]
+    script = tmp_path / "restore.py"
+    script.write_text(
+        "import sys\n"
+        f"sys.path.insert(0, {str(Path(__file__).resolve().parents[1] / 'hardening')!r})\n"
+        "import fmi2raw as F\n"
+        f"lib = F.Library({str(info.binary)!r})\n"
+        "cb = F.Callbacks()\n"
+        f"i = lib.instantiate('other', {info.guid!r}, None, cb)\n"
+        "i.initialize()\n"
+        f"st, s = i.deserialize(open({str(tmp_path / 'state.bin')!r}, 'rb').read())\n"
+        "assert st == F.fmi2OK and i.set_state(s) == F.fmi2OK, cb.text()\n"
+        f"for k in range(30, 60):\n    assert i.do_step(k * {step!r}, {step!r}) == F.fmi2OK, cb.text()\n"
+        f"st, y = i.get_real({outs!r})\n"
+        "print(' '.join(x.hex() for x in y))\n")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=os.environ.copy())
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == here
