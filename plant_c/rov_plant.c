@@ -114,6 +114,14 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
             return -1;
         }
     }
+    /* h_max > 0 alone lets 4.9e-324 through, and every step would then exceed the sub-step cap */
+    if (!(par->h_max >= ROV_PLANT_H_MAX_MIN)) {
+        snprintf(msg, msg_len,
+                 "h_max = %.15g s must be >= %g s (a smaller RK4 step gains no accuracy in double "
+                 "precision, and a step would need more than %g sub-steps)",
+                 par->h_max, ROV_PLANT_H_MAX_MIN, ROV_PLANT_MAX_SUBSTEPS);
+        return -1;
+    }
     if (par->fault_thruster < 0 || par->fault_thruster > ROV_PLANT_NT) {
         snprintf(msg, msg_len, "fault_thruster = %d must be in 0..%d (0 = none)",
                  par->fault_thruster, ROV_PLANT_NT);
@@ -297,6 +305,38 @@ static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
     }
 }
 
+/* The segments of rov_plant_step: t_j strictly inside [t, t + h] splits the step there. */
+double rov_plant_substeps(const rov_plant *m, double h)
+{
+    const rov_plant_params *par = &m->par;
+    const double t = m->t;
+    const double t_end = t + h;
+    if (fault_configured(par) && t < par->fault_time && par->fault_time < t_end)
+        return n_substeps(par->fault_time - t, par->h_max)
+               + n_substeps(t_end - par->fault_time, par->h_max);
+    return n_substeps(h, par->h_max);
+}
+
+int rov_plant_check_step(const rov_plant *m, double h, char *msg, size_t msg_len)
+{
+    double n;
+    char dummy[1];
+    if (msg == NULL || msg_len == 0) {
+        msg = dummy;
+        msg_len = sizeof dummy;
+    }
+    msg[0] = '\0';
+    if (!(h > 0.0) || !isfinite(h))
+        return 0; /* not a sub-step question: rov_plant_step does its own check of h */
+    n = rov_plant_substeps(m, h);
+    if (n <= ROV_PLANT_MAX_SUBSTEPS)
+        return 0;
+    /* %.8g: 10000001 sub-steps must not print as the limit 1e+07 itself */
+    snprintf(msg, msg_len, "step h = %g s needs %.8g RK4 sub-steps of h_max = %g s (limit %g); refused",
+             h, n, m->par.h_max, ROV_PLANT_MAX_SUBSTEPS);
+    return -1;
+}
+
 int rov_plant_step(rov_plant *m, double h)
 {
     const rov_plant_params *par = &m->par;
@@ -313,6 +353,8 @@ int rov_plant_step(rov_plant *m, double h)
         return -1;
     if (h == 0.0)
         return 0;
+    if (rov_plant_check_step(m, h, NULL, 0) != 0)
+        return -2;
     consts_of(par, &c);
     for (i = 0; i < ROV_PLANT_NZ; ++i)
         z[i] = m->z[i];

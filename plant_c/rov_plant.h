@@ -69,4 +69,28 @@ void rov_plant_update_fault(rov_plant *m, double t);
  * falling inside the step splits it.  0 on success, -1 (state untouched) if the result is not finite. */
 int rov_plant_step(rov_plant *m, double h);
 
+/* Most RK4 sub-steps one rov_plant_step may take.  A communication step needing more is a garbage
+ * step size (an uninitialised double, or stopTime - startTime with stopTime = DBL_MAX as some tools
+ * pass when no stop time is set), not a simulation: integrating it would freeze the importer for
+ * hours or forever.  1e7 sub-steps (4e7 evaluations of eq. (1)) are one to two seconds of CPU
+ * (1.9 s at -O2 on the 2-core dev box), the longest an importer should wait for one call, while
+ * any step a user means is still accepted: up to 1e4 s at the default h_max = 1e-3 s. */
+#define ROV_PLANT_MAX_SUBSTEPS 1e7
+
+/* Smallest h_max rov_plant_check_params accepts [s].  RK4's error at the default 1e-3 s is already
+ * ~1e-12 of the state for these dynamics (time constants of seconds); below 1e-9 s the truncation
+ * error is far under double rounding, so a smaller step only adds rounding, and with the
+ * ROV_PLANT_MAX_SUBSTEPS cap no communication step longer than 10 ms could be taken anyway.  Also
+ * the FMU's declared minimum of h_max. */
+#define ROV_PLANT_H_MAX_MIN 1e-9
+
+/* RK4 sub-steps rov_plant_step(m, h) would take from m->t (the fault time splits the step into two
+ * segments); a double, as h / h_max may exceed any integer type.  h must be finite and > 0. */
+double rov_plant_substeps(const rov_plant *m, double h);
+
+/* 0 if rov_plant_step(m, h) stays within ROV_PLANT_MAX_SUBSTEPS; otherwise -1 and a one-line
+ * reason naming h, h_max and the sub-step count in msg.  rov_plant_step itself refuses such a
+ * step with -2 (state untouched). */
+int rov_plant_check_step(const rov_plant *m, double h, char *msg, size_t msg_len);
+
 #endif

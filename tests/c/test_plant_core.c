@@ -6,6 +6,7 @@
  */
 #include "rov_plant.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -601,6 +602,50 @@ static void test_non_finite(void)
     CHECK(rov_plant_step(&m, 0.0) == 0 && same_state(&m, &before), "h = 0 is a no-op");
 }
 
+static void test_substep_cap(void)
+{
+    /* Hardening finding H1: a garbage step is refused before integrating, not run for ever. */
+    rov_plant_params par;
+    rov_plant m, before;
+    char msg[200];
+    rov_plant_default_params(&par);
+    rov_plant_init(&m, &par, 0.0);
+    before = m;
+    CHECK_CLOSE(rov_plant_substeps(&m, 1e300) / 1e303, 1.0, 2e-9, "sub-steps of 1e300 s at 1e-3 s (in 1e303; ROV_NSUB_SLACK)");
+    CHECK(rov_plant_check_step(&m, 1e300, msg, sizeof msg) == -1, "1e300 s step accepted");
+    CHECK(strcmp(msg, "step h = 1e+300 s needs 1e+303 RK4 sub-steps of h_max = 0.001 s (limit 1e+07); "
+                      "refused") == 0,
+          "message: %s", msg);
+    CHECK(rov_plant_step(&m, 1e300) == -2 && same_state(&m, &before), "rov_plant_step(1e300) not refused");
+    /* stopTime - startTime as some tools pass it when no stop time is set */
+    CHECK(rov_plant_step(&m, DBL_MAX) == -2 && same_state(&m, &before), "DBL_MAX step not refused");
+    /* the cap itself: exactly 1e7 sub-steps are accepted, one more is not */
+    CHECK(rov_plant_check_step(&m, 1e4, msg, sizeof msg) == 0, "1e7 sub-steps refused: %s", msg);
+    CHECK(rov_plant_check_step(&m, 1e4 + 1e-3, msg, sizeof msg) == -1, "1e7 + 1 sub-steps accepted");
+    /* the two segments of a step split by the fault time count together */
+    par.fault_thruster = 1;
+    par.fault_type = ROV_FAULT_ABRUPT;
+    par.fault_time = 0.0105;
+    rov_plant_init(&m, &par, 0.0);
+    CHECK(rov_plant_substeps(&m, 0.02) == 11.0 + 10.0, "split step: %g sub-steps", rov_plant_substeps(&m, 0.02));
+    /* h is not rov_plant_check_step's business when it is not a step at all */
+    CHECK(rov_plant_check_step(&m, 0.0, msg, sizeof msg) == 0 && msg[0] == '\0', "h = 0");
+    CHECK(rov_plant_check_step(&m, NAN, NULL, 0) == 0, "NaN h (refused by rov_plant_step itself)");
+}
+
+static void test_h_max_lower_bound(void)
+{
+    rov_plant_params par;
+    char msg[200];
+    rov_plant_default_params(&par);
+    par.h_max = 4.9e-324;
+    expect_rejected(&par, "h_max = 4.94065645841247e-324 s must be >= 1e-09 s");
+    par.h_max = 0.99e-9;
+    expect_rejected(&par, "h_max");
+    par.h_max = ROV_PLANT_H_MAX_MIN;
+    CHECK(rov_plant_check_params(&par, msg, sizeof msg) == 0, "h_max = 1e-9 rejected: %s", msg);
+}
+
 static void test_init(void)
 {
     rov_plant_params par;
@@ -635,6 +680,8 @@ int main(void)
     test_substep_count();
     test_rk4_order();
     test_non_finite();
+    test_substep_cap();
+    test_h_max_lower_bound();
     printf("%d checks, %d failed\n", n_checks, n_failed);
     return n_failed == 0 ? 0 : 1;
 }
