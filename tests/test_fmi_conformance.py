@@ -307,3 +307,34 @@ def test_extreme_finite_inputs_never_give_non_finite_outputs_with_ok(unzipped: P
                 assert all(math.isfinite(x) for x in values), (v.name, values)
         finally:
             inst.free()
+
+
+def test_instances_stepped_from_two_threads_at_once_equal_the_solo_run(unzipped: Path) -> None:
+    import threading
+    solo = Instance(unzipped, name="solo", logging_on=False)
+    try:
+        solo.init()
+        want = drive(solo, 0, N_STEPS)
+    finally:
+        solo.free()
+    results: dict[str, np.ndarray] = {}
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(2)
+
+    def work(name: str) -> None:
+        try:
+            i = Instance(unzipped, name=name, logging_on=False)
+            i.init()
+            barrier.wait()                       # ctypes releases the GIL: the calls overlap
+            results[name] = drive(i, 0, N_STEPS)
+            i.free()
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(n,)) for n in ("t1", "t2")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert _same(results["t1"], want) and _same(results["t2"], want)
