@@ -533,6 +533,74 @@ static int all_finite(const double *v, int n)
     return 1;
 }
 
+int rov_ctrl_finite(const rov_ctrl *c)
+{
+    /* everything a later step reads or an importer sees: one NaN here spreads to the thrusts */
+    return isfinite(c->L1) && isfinite(c->L2) && isfinite(c->t) && all_finite(c->xi_pred, 3)
+           && all_finite(c->d_pred, 3) && all_finite(c->zp_pred, 3) && all_finite(c->zd_prev, 3)
+           && all_finite(c->xi, 3) && all_finite(c->d_hat, 3) && all_finite(c->s, 3)
+           && all_finite(c->T, ROV_CTRL_NT) && all_finite(c->T_model, ROV_CTRL_NT)
+           && all_finite(c->u, 3) && isfinite(c->sat_scale) && isfinite(c->t_sliding_since)
+           && isfinite(c->t_detect) && isfinite(c->t_isolate) && isfinite(c->fault_estimate)
+           && isfinite(c->isolation_confidence) && all_finite(c->J, ROV_CTRL_NT)
+           && all_finite(c->d_lp, 3) && all_finite(&c->hist[0][0], 3 * ROV_CTRL_HIST)
+           && isfinite(c->t_hist) && all_finite(c->d_base, 3);
+}
+
+int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
+                          const double zd[3], char *msg, size_t msg_len)
+{
+    static const char *const name[6] = {"x", "y", "phi", "x_ref", "y_ref", "phi_ref"};
+    static const char *const unit[6] = {"m", "m", "rad", "m", "m", "rad"};
+    double v[6];
+    int culprit[6];
+    int i, n_culprits = 0, n_named = 0;
+    size_t len;
+    char dummy[1];
+
+    if (msg == NULL || msg_len == 0) {
+        msg = dummy;
+        msg_len = sizeof dummy;
+    }
+    msg[0] = '\0';
+    rov_ctrl_init(c, par, t0, zp0, zd);
+    if (rov_ctrl_finite(c))
+        return 0;
+
+    for (i = 0; i < 3; ++i) {
+        v[i] = zp0[i];
+        v[i + 3] = zd[i];
+    }
+    /* Which input overflows on its own?  The rest of the error path is cheap: six more inits. */
+    for (i = 0; i < 6; ++i) {
+        double zp1[3] = {0.0, 0.0, 0.0}, zd1[3] = {0.0, 0.0, 0.0};
+        rov_ctrl probe;
+        if (i < 3)
+            zp1[i] = v[i];
+        else
+            zd1[i - 3] = v[i];
+        rov_ctrl_init(&probe, par, t0, zp1, zd1);
+        culprit[i] = !rov_ctrl_finite(&probe);
+        n_culprits += culprit[i];
+    }
+    if (n_culprits == 0) /* only together (x = 1e308 with x_ref = -1e308): name all that take part */
+        for (i = 0; i < 6; ++i)
+            culprit[i] = v[i] != 0.0 || !isfinite(v[i]);
+
+    snprintf(msg, msg_len, "initial command not finite:");
+    for (i = 0; i < 6; ++i) {
+        if (!culprit[i])
+            continue;
+        len = strlen(msg);
+        if (len + 1 < msg_len)
+            snprintf(msg + len, msg_len - len, "%s %s%s = %g %s", n_named == 0 ? "" : ",",
+                     n_named == 0 ? (n_culprits == 1 ? "input " : "inputs ") : "", name[i], v[i],
+                     unit[i]);
+        ++n_named;
+    }
+    return -1;
+}
+
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3])
 {
     rov_ctrl n; /* work on a copy: a non-finite result leaves c as it was */
@@ -574,8 +642,7 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
     }
     obs_predict(&n, h);
 
-    if (!all_finite(n.xi_pred, 3) || !all_finite(n.d_pred, 3) || !all_finite(n.zp_pred, 3) ||
-        !all_finite(n.T, ROV_CTRL_NT) || !isfinite(n.fault_estimate))
+    if (!rov_ctrl_finite(&n))
         return -1;
     for (i = 0; i < 3; ++i)
         n.zd_prev[i] = zd[i];

@@ -99,6 +99,17 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
 void rov_ctrl_init(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
                    const double zd[3]);
 
+/* 1 if every number of c (state, estimates, command, FDI bookkeeping) is finite, else 0.  Inputs
+ * that are finite but huge (DBL_MAX) overflow eq. (5)-(7) to inf - inf = NaN; this is the check. */
+int rov_ctrl_finite(const rov_ctrl *c);
+
+/* rov_ctrl_init, then 0 if the initial state and command are finite.  Otherwise -1 and a one-line
+ * reason in msg naming the input(s) that make them non-finite, e.g. "initial command not finite:
+ * input x = 1.79769e+308 m" (an input is named if it alone, the others 0, already overflows; if
+ * none does, every nonzero input is named).  c is initialised either way. */
+int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
+                          const double zd[3], char *msg, size_t msg_len);
+
 /* One communication step at time t of length h > 0 (see the header comment). zp = measured
  * [x, y, phi] at t, zd = set point [x_ref, y_ref, phi_ref]. 0 on success, -1 if an input or the
  * result is not finite, -2 if h exceeds par.h_comm_max (the state is then left as it was). */

@@ -95,7 +95,8 @@ static int ctrl_init(fmu_ctx *ctx, void *model, const void *vars, double t0, cha
     params_of(v, &par);
     read_inputs(m, v);
     if (inputs_finite(m, msg, msg_len) != 0) return -1;
-    rov_ctrl_init(&m->c, &par, t0, m->zp, m->zd);
+    /* finite but huge inputs (DBL_MAX) overflow the command to NaN: refuse them by name (H3) */
+    if (rov_ctrl_init_checked(&m->c, &par, t0, m->zp, m->zd, msg, msg_len) != 0) return -1;
     fmu_log_event(ctx, "controller initialised at t = %g s: observer gains L1 = %g 1/s, L2 = %g 1/s^2, "
                   "redundant thruster T%d at %g N, FDI %s, reconfiguration %s",
                   t0, m->c.L1, m->c.L2, par.redundant_thruster, par.T_redundant,
@@ -112,6 +113,8 @@ static void ctrl_inputs(void *model, const void *vars) {
         int finite = 1;
         for (int i = 0; i < 3; i++) finite = finite && isfinite(m->zp[i]) && isfinite(m->zd[i]);
         if (finite) {
+            /* a non-finite command stays visible: the layer refuses non-finite outputs, and
+             * ctrl_do_step names the input; a stale finite command would be a silent lie */
             const rov_ctrl_params par = m->c.par;
             rov_ctrl_init(&m->c, &par, m->c.t, m->zp, m->zd);
         }
@@ -148,6 +151,12 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     ctrl_model *m = (ctrl_model *)model;
     const int was_detected = m->c.fault_detected, was_isolated = m->c.fault_thruster;
     if (inputs_finite(m, msg, msg_len) != 0) return -1;
+    if (!m->c.started && !rov_ctrl_finite(&m->c)) {
+        /* inputs set after initialisation made the initial command non-finite: say which */
+        rov_ctrl probe;
+        const rov_ctrl_params par = m->c.par;
+        if (rov_ctrl_init_checked(&probe, &par, m->c.t, m->zp, m->zd, msg, msg_len) != 0) return -1;
+    }
     const int rc = rov_ctrl_step(&m->c, t, h, m->zp, m->zd);
     if (rc == -2) {
         snprintf(msg, msg_len, "communicationStepSize %g s exceeds h_comm_max = %g s: the observer "
@@ -157,7 +166,8 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     }
     if (rc != 0) {
         snprintf(msg, msg_len, "the controller state became non-finite at t = %.17g s (inputs x = %g, "
-                 "y = %g, phi = %g); state left as it was", t, m->zp[0], m->zp[1], m->zp[2]);
+                 "y = %g, phi = %g, x_ref = %g, y_ref = %g, phi_ref = %g); state left as it was", t, m->zp[0],
+                 m->zp[1], m->zp[2], m->zd[0], m->zd[1], m->zd[2]);
         return -1;
     }
     if (!was_detected && m->c.fault_detected)

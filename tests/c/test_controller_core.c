@@ -9,6 +9,7 @@
  */
 #include "rov_controller.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -402,6 +403,84 @@ static void test_yaw_wrap(void)
 }
 
 /* argv[1] = "quick": one FDI case instead of eight (for valgrind, which is ~100x slower) */
+/* Hardening finding H3: finite but huge inputs overflow eq. (5)-(7); the result must never be a
+ * non-finite command reported as success. */
+static void test_huge_inputs(void)
+{
+    static const char *const name[6] = {"x", "y", "phi", "x_ref", "y_ref", "phi_ref"};
+    const double huge[4] = {DBL_MAX, -DBL_MAX, 1e300, -1e300};
+    rov_ctrl_params par;
+    rov_ctrl c, before;
+    char msg[300], needle[80];
+    int i, k, n_refused = 0;
+    rov_ctrl_default_params(&par);
+
+    {
+        const double zp[3] = {DBL_MAX, 0.0, 0.0}, zd[3] = {1.0, 1.0, 0.5};
+        CHECK(rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, msg, sizeof msg) == -1, "x = DBL_MAX accepted");
+        CHECK(strcmp(msg, "initial command not finite: input x = 1.79769e+308 m") == 0, "message: %s", msg);
+        CHECK(!rov_ctrl_finite(&c), "rov_ctrl_finite misses the NaN command");
+    }
+    for (i = 0; i < 6; ++i) {
+        for (k = 0; k < 4; ++k) {
+            double zp[3] = {0.0, 0.0, 0.0}, zd[3] = {1.0, 1.0, 0.5};
+            const double zp0[3] = {0.0, 0.0, 0.0}, zd0[3] = {1.0, 1.0, 0.5};
+            int rc, j;
+            if (i < 3)
+                zp[i] = huge[k];
+            else
+                zd[i - 3] = huge[k];
+            rc = rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, msg, sizeof msg);
+            if (rc == 0) {
+                CHECK(rov_ctrl_finite(&c) && msg[0] == '\0', "%s = %g: accepted, not finite", name[i], huge[k]);
+                for (j = 0; j < ROV_CTRL_NT; ++j)
+                    CHECK(fabs(c.T[j]) <= par.T_max, "%s = %g: T%d = %g", name[i], huge[k], j + 1, c.T[j]);
+            } else {
+                ++n_refused;
+                snprintf(needle, sizeof needle, "input %s = %g ", name[i], huge[k]);
+                CHECK(rc == -1 && strstr(msg, needle) != NULL, "%s = %g: rc %d, message %s", name[i], huge[k],
+                      rc, msg);
+            }
+            /* the same input arriving at a step: refused with the state kept, or finite */
+            rov_ctrl_init(&c, &par, 0.0, zp0, zd0);
+            CHECK(rov_ctrl_step(&c, 0.0, 0.01, zp0, zd0) == 0, "nominal first step");
+            memcpy(&before, &c, sizeof c);
+            for (j = 0; j < 3; ++j) {
+                rc = rov_ctrl_step(&c, 0.01 * (j + 1), 0.01, zp, zd);
+                if (rc != 0)
+                    break;
+                CHECK(rov_ctrl_finite(&c), "%s = %g: step %d succeeded with a non-finite state", name[i],
+                      huge[k], j);
+            }
+            if (rc != 0)
+                CHECK(rc == -1 && (j > 0 || memcmp(&c, &before, sizeof c) == 0),
+                      "%s = %g: rc %d or state changed by the refused step", name[i], huge[k], rc);
+        }
+    }
+    CHECK(n_refused >= 4, "only %d refusals: x, y = +-DBL_MAX overflow eq. (7)", n_refused);
+
+    /* neither alone overflows, together they do: both named */
+    {
+        const double zp[3] = {1e300, 0.0, 0.0}, zd[3] = {-DBL_MAX, 0.0, 0.0};
+        CHECK(rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, msg, sizeof msg) == -1, "x - x_ref = inf accepted");
+        CHECK(strcmp(msg, "initial command not finite: inputs x = 1e+300 m, x_ref = -1.79769e+308 m") == 0,
+              "message: %s", msg);
+    }
+    /* a short buffer is cut, not overrun; no buffer at all is fine */
+    {
+        const double zp[3] = {DBL_MAX, DBL_MAX, 0.0}, zd[3] = {0.0, 0.0, 0.0};
+        char small[12];
+        memset(small, 'z', sizeof small);
+        CHECK(rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, small, sizeof small) == -1
+                  && memchr(small, '\0', sizeof small) != NULL,
+              "short buffer");
+        CHECK(rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, NULL, 0) == -1, "NULL buffer");
+        CHECK(rov_ctrl_init_checked(&c, &par, 0.0, zp, zd, msg, sizeof msg) == -1
+                  && strstr(msg, "inputs x = 1.79769e+308 m, y = 1.79769e+308 m") != NULL,
+              "two culprits: %s", msg);
+    }
+}
+
 int main(int argc, char **argv)
 {
     const int quick = argc > 1 && strcmp(argv[1], "quick") == 0;
@@ -413,6 +492,7 @@ int main(int argc, char **argv)
     test_fdi(quick);
     test_setpoint_move_disarms();
     test_yaw_wrap();
+    test_huge_inputs();
     printf("%d checks, %d failed\n", n_checks, n_failed);
     return n_failed == 0 ? 0 : 1;
 }
