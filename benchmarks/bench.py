@@ -249,7 +249,7 @@ def libcosim(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> flo
 
 # ----------------------------------------------------------------------------- campaign throughput
 
-def campaign_throughput(plant: Path, ctrl: Path, runs: int, workers: int) -> tuple[float, float]:
+def campaign_throughput(plant: Path, ctrl: Path, runs: int, workers: int) -> tuple[float, float, float]:
     """runs/s for ``runs`` runs of the shipped campaign on a warmed-up pool of ``workers``."""
     from cosim.campaign import SHIPPED_CAMPAIGN, load_campaign
     from cosim.campaign_run import RunTask, run_one
@@ -265,7 +265,7 @@ def campaign_throughput(plant: Path, ctrl: Path, runs: int, workers: int) -> tup
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
         raise SystemExit(f"bench: campaign runs failed: {bad[0]['error']}")
-    return runs / wall, wall
+    return runs / wall, wall, sum(r["cpu_time"] for r in rows) / runs
 
 
 def _burn(_: int) -> float:
@@ -339,12 +339,12 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"bench: campaign throughput ({args.campaign_runs} runs) ...", file=sys.stderr)
     tp1 = tp2 = 0.0
-    w1 = w2 = float("inf")
+    w1 = w2 = c1 = c2 = float("inf")
     for _ in range(max(1, args.repeats - 1)):  # interleaved, best of: load from elsewhere only slows
-        t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 1)
-        tp1, w1 = max(tp1, t), min(w1, w)
-        t, w = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
-        tp2, w2 = max(tp2, t), min(w2, w)
+        t, w, c = campaign_throughput(plant, ctrl, args.campaign_runs, 1)
+        tp1, w1, c1 = max(tp1, t), min(w1, w), min(c1, c)
+        t, w, c = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
+        tp2, w2, c2 = max(tp2, t), min(w2, w), min(c2, c)
     par = machine_parallelism()
 
     n_outputs = sum(v.causality == "output" for f in (plant, ctrl)
@@ -369,8 +369,10 @@ def main(argv: list[str] | None = None) -> int:
         a, ar = cell("1 ms", key)
         b, br = cell("10 ms", key)
         print(f"| {name} | {a} | {ar} | {b} | {br} |")
-    print(f"| campaign throughput, 1 worker [runs/s, h = 10 ms, {args.campaign_runs} runs] | | | {tp1:.2f} | |")
-    print(f"| campaign throughput, 2 workers [runs/s] | | | {tp2:.2f} | speed-up {tp2 / tp1:.2f}x |")
+    print(f"| campaign throughput, 1 worker [runs/s, h = 10 ms, {args.campaign_runs} runs; "
+          f"CPU {1e3 * c1:.0f} ms/run] | | | {tp1:.2f} | |")
+    print(f"| campaign throughput, 2 workers [runs/s; CPU {1e3 * c2:.0f} ms/run] | | | {tp2:.2f} | "
+          f"speed-up {tp2 / tp1:.2f}x |")
     print(f"| reference: a pure-Python CPU loop on 2 processes vs 1, measured now (what this machine gives) | | | | "
           f"speed-up {par:.2f}x |")
     agree = {label: len({v for v in checks[label].values()}) == 1 for label in checks}
@@ -383,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps({"us_per_step": figures, "final_rows": checks,
                                          "campaign": {"runs": args.campaign_runs, "runs_per_s_1": tp1,
                                                       "runs_per_s_2": tp2, "speedup": tp2 / tp1,
-                                                      "wall_1": w1, "wall_2": w2,
+                                                      "wall_1": w1, "wall_2": w2, "cpu_per_run_1": c1, "cpu_per_run_2": c2,
                                                       "machine_parallelism_2": par}}, indent=2))
     return 0
 

@@ -32,7 +32,7 @@ ROW_FIELDS = [
     "fault_value", "fault_tau", "current_speed", "current_direction_deg", "Vcx", "Vcy",
     *NOMINAL, "detected", "t_detect", "detection_delay", "false_alarm", "isolated",
     "t_isolate", "isolation_delay", "correct_isolation", "fault_estimate", "fault_actual_end",
-    "fault_size", "max_pos_dev", "max_yaw_dev", "final_pos_err", "wall_time",
+    "fault_size", "max_pos_dev", "max_yaw_dev", "final_pos_err", "wall_time", "cpu_time",
 ]
 
 
@@ -160,6 +160,7 @@ def reduce_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[str, Any]
 def run_one(task: RunTask) -> dict[str, Any]:
     """Simulates and reduces one run; failures become an error row, never an exception."""
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     try:
         draw, result = simulate(task)
         if result.interrupted:  # not a result: the run must be done again on --resume
@@ -170,6 +171,7 @@ def run_one(task: RunTask) -> dict[str, Any]:
         row = {k: None for k in ROW_FIELDS}
         row.update(index=task.index, status="error", error=f"{type(exc).__name__}: {exc}")
     row["wall_time"] = time.perf_counter() - wall0
+    row["cpu_time"] = time.process_time() - cpu0
     return row
 
 

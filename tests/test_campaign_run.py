@@ -157,5 +157,5 @@ def test_dask_cluster_gives_the_same_rows_as_the_local_pool(local_campaign, tmp_
     dask_rows = rows_of(tmp_path / "dask")
     assert sorted(r["index"] for r in dask_rows) == [0, 1, 2]
     for r in dask_rows:
-        expect = dict(local[r["index"]], wall_time=None)
-        assert dict(r, wall_time=None) == expect
+        expect = dict(local[r["index"]], wall_time=None, cpu_time=None)
+        assert dict(r, wall_time=None, cpu_time=None) == expect
