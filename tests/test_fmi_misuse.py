@@ -251,7 +251,10 @@ def test_stop_time_is_enforced_only_when_defined(inst: Instance) -> None:
 
 def test_setup_experiment_checks_its_arguments(inst: Instance) -> None:
     f = inst.fmu
-    expect_error(inst.log, f.fmi2SetupExperiment, f.component, 1, math.nan, 0.0, 0, 0.0, contains="tolerance")
+    for bad_tol in (math.nan, 0.0, -1.0):          # ignored with a warning: nothing depends on it
+        inst.log.clear()
+        assert f.fmi2SetupExperiment(f.component, 1, bad_tol, 0.0, 0, 0.0) == 0
+        assert any(r.category == "logStatusWarning" and "tolerance" in r.message for r in inst.log.records)
     expect_error(inst.log, f.fmi2SetupExperiment, f.component, 0, 0.0, math.nan, 0, 0.0, contains="startTime")
     expect_error(inst.log, f.fmi2SetupExperiment, f.component, 0, 0.0, 5.0, 1, 1.0, contains="stopTime")
     f.setupExperiment(tolerance=1e-6, startTime=5.0)

@@ -525,8 +525,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
         return fmi2Error;
     }
     if (toleranceDefined && !(isfinite(tolerance) && tolerance > 0.0)) {
-        LOG_ERR(c, "fmi2SetupExperiment: tolerance = %g must be finite and > 0", tolerance);
-        return fmi2Error;
+        /* some importers pass toleranceDefined with 0 when they have none: harmless, so not refused */
+        log_msg(c, fmi2Warning, LOG_WARNING, "fmi2SetupExperiment: ignoring tolerance = %g (not finite and > 0)",
+                tolerance);
+        toleranceDefined = fmi2False;
     }
     /* stopTime is garbage (libcosim once sent NaN) unless stopTimeDefined */
     if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime)) {
