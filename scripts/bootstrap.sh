@@ -8,6 +8,7 @@ cd "$root"
 need_deb=()
 command -v gcc >/dev/null || need_deb+=(gcc)
 command -v valgrind >/dev/null || need_deb+=(valgrind)
+command -v cmake >/dev/null || need_deb+=(cmake)          # fmpy compiles source FMUs with it
 command -v clang >/dev/null || need_deb+=(clang)
 ldconfig -p 2>/dev/null | grep -q 'libtbb.so.12' || need_deb+=(libtbb12)     # ecospy's runtime
 dpkg -s libclang-rt-14-dev >/dev/null 2>&1 || need_deb+=(libclang-rt-14-dev) # libFuzzer/ASan runtime
