@@ -119,7 +119,7 @@ run_one() {
     "$dir/fuzz_$model" -merge=1 -timeout=10 -max_len=4096 "$dir/merged" "$seeds" "$dir/new" >"$dir/merge.log" 2>&1
     rm -rf "$seeds"; mkdir -p "$seeds"
     cp "$dir/merged"/* "$seeds"/ 2>/dev/null || true
-    echo "fuzz: $model corpus minimised to $(find "$seeds" -type f | wc -l) inputs, $(du -sk "$seeds" | cut -f1) KiB"
+    echo "fuzz: $model corpus minimised to $(find "$seeds" -type f | wc -l) inputs, $(cat "$seeds"/* 2>/dev/null | wc -c) bytes"
   fi
   return $rc
 }

@@ -22,6 +22,7 @@
  * an FMU state (also deserialized) does not replay the same trajectory bit for bit; fmi2Reset does
  * not give the same values as a fresh instance.
  */
+#define _POSIX_C_SOURCE 200809L /* clock_gettime */
 #include <float.h>
 #include <limits.h>
 #include <math.h>
@@ -30,6 +31,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 #include "fuzz_fmu_info.h"
@@ -98,12 +100,16 @@
 #define CHECK_RESET 1 /* fmi2Reset gives the values of a fresh instance */
 #endif
 
-/* Known-hang guard (findings file, H1): keeps step sizes <= 100 s and never sets a nonzero Real
- * below 1e-9 in magnitude, so that an FMU that sub-steps h/h_max times without bound does not
- * stall the whole campaign.  Off by default: the strict harness reports such a hang as a timeout. */
+/* Bounded work per execution (default on).  A fixed-step FMU may legitimately spend ~10^7
+ * sub-steps on one call (the plant's limit: 10^4 s with h_max = 1 ms takes ~1.5 s natively, ~40 s
+ * under ASan), which would drown real hangs in libFuzzer timeouts.  So the harness keeps steps in
+ * (1 s, 1e12 s) at 1 s (steps >= 1e12 stay: they must be refused at once, finding H1), sets no
+ * nonzero Real below 1e-4 in magnitude (no tiny internal step sizes), and issues no further steps
+ * once an execution has run for a second.  0 = strict: every value as decoded. */
 #ifndef FUZZ_BOUNDED_STEPS
-#define FUZZ_BOUNDED_STEPS 0
+#define FUZZ_BOUNDED_STEPS 1
 #endif
+#define WORK_BUDGET_S 1.0
 
 #define NSLOT 2     /* instances alive at once */
 #define NSTATE 3    /* FMU states per instance */
@@ -172,7 +178,7 @@ static double rd_real_raw(reader *r, double typical);
 static double rd_real(reader *r, double typical)
 {
     double d = rd_real_raw(r, typical);
-    if (FUZZ_BOUNDED_STEPS && d != 0.0 && fabs(d) < 1e-9)
+    if (FUZZ_BOUNDED_STEPS && d != 0.0 && fabs(d) < 1e-4)
         d = 0.0;
     return d;
 }
@@ -293,7 +299,16 @@ typedef struct {
     fmi2FMUstate st[NSLOT][NSTATE];
     uint8_t *ser; /* last serialized state */
     size_t ser_len;
+    struct timespec t_start; /* of this execution, for WORK_BUDGET_S */
 } harness;
+
+static int over_budget(const harness *h)
+{
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    return (double)(now.tv_sec - h->t_start.tv_sec) + 1e-9 * (double)(now.tv_nsec - h->t_start.tv_nsec) >
+           WORK_BUDGET_S;
+}
 
 static const fmi2Real k_steps[] = {1e-3, 0.01, 0.05, 0.1, 0.02, 1e-4, 0.5, 1.0};
 
@@ -658,8 +673,10 @@ static double rd_step(reader *r, const harness *h, int slot)
 
 static fmi2Status do_step(harness *h, int slot, double tc, double step, fmi2Boolean no_rollback)
 {
-    if (FUZZ_BOUNDED_STEPS && step > 100.0 && isfinite(step))
-        step = 100.0;
+    if (FUZZ_BOUNDED_STEPS && step > 1.0 && step < 1e12)
+        step = 1.0;
+    if (FUZZ_BOUNDED_STEPS && over_budget(h))
+        return fmi2Error; /* not called: the execution has had its second */
     TRACE("slot %d fmi2DoStep(t=%.17g, h=%.17g)\n", slot, tc, step);
     fmi2Status s = CALL(h, slot, fmi2DoStep, tc, step, no_rollback);
     if (s <= fmi2Warning)
@@ -1042,6 +1059,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     reader r = {data, size};
     harness h;
     memset(&h, 0, sizeof h);
+    clock_gettime(CLOCK_MONOTONIC, &h.t_start);
     g_live_allocs = 0;
     /* Most programs start from a valid instance so that the fuzzer gets past instantiate. */
     if ((rd_u8(&r) & 3) != 0) {
