@@ -113,7 +113,8 @@ def test_no_writable_globals(info: FmuInfo, tmp_path: Path) -> None:
     compiler (what crt adds)."""
     def sizes(so: Path) -> int:
         out = subprocess.run(["size", "-A", str(so)], capture_output=True, text=True, check=True).stdout
-        return sum(int(ln.split()[1]) for ln in out.splitlines() if ln.split()[:1] in (["." + "data"], [".bss"]))
+        rows = [ln.split() for ln in out.splitlines()]
+        return sum(int(r[1]) for r in rows if len(r) >= 2 and r[0] in (".data", ".bss"))
     empty = tmp_path / "empty.c"
     empty.write_text("int fmi2_empty_probe(void) { return 0; }\n")
     base = tmp_path / "empty.so"
