@@ -875,8 +875,22 @@ static void op_model_exchange(harness *h, reader *r, int slot)
         x[i] = rd_real(r, 0.5);
     switch ((f & 0x7f) % 10) {
     case 0: CALL(h, slot, fmi2SetTime, rd_real(r, h->t[slot])); break;
-    case 1: CALL(h, slot, fmi2SetContinuousStates, (f & 0x40) ? NULL : x, n); break;
-    case 2: CALL(h, slot, fmi2GetDerivatives, (f & 0x40) ? NULL : x, n); break;
+    case 1:
+        if (CALL(h, slot, fmi2SetContinuousStates, (f & 0x40) ? NULL : x, n) == fmi2OK && !(f & 0x40) && n > 0) {
+            /* what was set is what is read back, bit for bit */
+            double *back = calloc(n, sizeof *back);
+            if (CALL(h, slot, fmi2GetContinuousStates, back, n) == fmi2OK && memcmp(back, x, n * sizeof *x) != 0)
+                FAIL("fmi2GetContinuousStates does not return the states just set");
+            free(back);
+        }
+        break;
+    case 2:
+        if (CALL(h, slot, fmi2GetDerivatives, (f & 0x40) ? NULL : x, n) == fmi2OK && CHECK_FINITE_OUTPUTS == 1 &&
+            !h->env[slot].errored && !(f & 0x40))
+            for (size_t i = 0; i < n; i++)
+                if (!isfinite(x[i]))
+                    FAIL("fmi2GetDerivatives returned fmi2OK and a non-finite derivative #%zu = %g", i, x[i]);
+        break;
     case 3: CALL(h, slot, fmi2GetEventIndicators, (f & 0x40) ? NULL : ind, ni); break;
     case 4: CALL(h, slot, fmi2GetContinuousStates, (f & 0x40) ? NULL : x, n); break;
     case 5: CALL(h, slot, fmi2GetNominalsOfContinuousStates, (f & 0x40) ? NULL : x, n); break;

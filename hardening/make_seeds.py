@@ -27,7 +27,16 @@ SEEDS: dict[str, bytes] = {
     "two_instances": bytes([1, INIT, 0x80 | INSTANTIATE, 0, 4, 0, 0, 0x80 | INIT, STEPS, 10,
                             0x80 | STEPS, 10, GET_STATE, 1, 0x80 | SET_STATE, 0x82, FREE]),
     "logging": bytes([1, DEBUG_LOG, 0x05, 1, INIT, STEPS, 3, DEBUG_LOG, 0x00, STEPS, 3]),
-    "model_exchange": bytes([1, INSTANTIATE, 0, 4, 3, 0, INIT, ME, 0x80, ME, 0x82, ME, 0x86, ME, 0x88]),
+    # a Model Exchange session: every ME op with bit 7 uses the declared sizes and reads one
+    # value byte per state first (0 -> 0.0); low bits pick the call
+    "model_exchange": bytes([1, INSTANTIATE, 0, 4, 3, 0, INIT])
+    + bytes([ME, 0x88]) + bytes(6)                    # fmi2EnterContinuousTimeMode
+    + bytes([ME, 0x81]) + bytes(6)                    # fmi2SetContinuousStates(0...)
+    + bytes([ME, 0x82]) + bytes(6)                    # fmi2GetDerivatives
+    + bytes([ME, 0x89]) + bytes(6) + bytes([1])       # fmi2CompletedIntegratorStep
+    + bytes([ME, 0x80]) + bytes(6) + bytes([11, 5])   # fmi2SetTime(5.0)
+    + bytes([ME, 0x86]) + bytes(6)                    # fmi2EnterEventMode
+    + bytes([ME, 0x87]) + bytes(6),                   # fmi2NewDiscreteStates
 }
 
 
@@ -37,6 +46,14 @@ SEEDS.update({
     + word_mutation(24, 1 << 30) + bytes([STEPS, 3]),
     "H1_huge_step": bytes([1, INIT, STEP, 6, 255, 9, 0]),  # t exact; rd_step 255 -> rd_real case 9: 1e300
 })
+
+
+# Reproducers of open findings: not seeds while open (they fail at once); move up when fixed.
+KNOWN_DEFECTS: dict[str, bytes] = {
+    # H4: fsm_state (byte 196 of the layout-2 header) = INT32_MIN -> signed overflow in valid_fsm_state
+    "H4_fsm_state_int_min": bytes([1, INIT, STEPS, 5, GET_STATE, 0, SERIALIZE, 0, DESERIALIZE, 0x81, 1])
+    + word_mutation(196, -2**31) + bytes([STEPS, 3]),
+}
 
 
 def main(argv: list[str]) -> int:
