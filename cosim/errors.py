@@ -32,22 +32,25 @@ class FMUError(CosimError):
 
     def __init__(self, instance: str, function: str, status: int | None = None,
                  time: float | None = None, detail: str = "") -> None:
+        super().__init__(instance, function, status, time, detail)
         self.instance = instance
         self.function = function
         self.status = status
         self.time = time
         self.detail = detail
-        parts = [f"{instance}: {function}"]
-        if status is not None:
-            parts.append(f"returned {STATUS_NAMES.get(status, f'illegal status {status}')}")
+
+    def __str__(self) -> str:
+        # built from the attributes on every call: the master fills in ``time`` when a component
+        # raised without knowing it, and the message must show it
+        parts = [f"{self.instance}: {self.function}"]
+        if self.status is not None:
+            parts.append(f"returned {STATUS_NAMES.get(self.status, f'illegal status {self.status}')}")
         else:
             parts.append("failed")
-        if time is not None:
-            parts.append(f"at t={time:.6g} s")
+        if self.time is not None:
+            parts.append(f"at t={self.time:.6g} s")
         msg = " ".join(parts)
-        if detail:
-            msg += f" ({detail})"
-        super().__init__(msg)
+        return f"{msg} ({self.detail})" if self.detail else msg
 
     @property
     def fatal(self) -> bool:

@@ -157,6 +157,14 @@ def test_fmu_error_mid_run_keeps_partial_results(tmp_path: Path, caplog: pytest.
     assert len(cols["time"]) == 51 and cols["time"][-1] == pytest.approx(0.5)
 
 
+def test_fmu_error_survives_a_process_boundary() -> None:
+    import pickle
+    e = pickle.loads(pickle.dumps(FMUError("plant", "fmi2DoStep", 3, 70.01, "state is not finite")))
+    assert (e.instance, e.function, e.status, e.time, e.detail) == ("plant", "fmi2DoStep", 3, 70.01,
+                                                                    "state is not finite")
+    assert str(e) == "plant: fmi2DoStep returned fmi2Error at t=70.01 s (state is not finite)"
+
+
 def test_interrupt_keeps_partial_results() -> None:
     def law_interrupting(t: float, x: float) -> float:
         if t >= 1.0 - 1e-12:
