@@ -96,8 +96,8 @@ class StepPlan:
 @dataclass
 class StepOutcome:
     steps_done: int                   # rows 0..steps_done are complete
-    failed_op: int | None = None      # index into plan.ops
-    status: int = 0                   # fmi2 status of the failed raw call
+    failed_op: int | None = None      # index into plan.ops: a raw call's bad status, or the op that raised
+    status: int = 0                   # fmi2 status of the failed raw call (0 if the op raised)
     error: BaseException | None = None
     interrupted: bool = False
 
@@ -134,6 +134,7 @@ class PythonBackend(SteppingBackend):
         env: dict[str, object] = {"P": P, "T": T, "H": H}
         lines = ["def _advance(n0, n1, t0, h, bR, sR, bI, sI):",
                  "    n = n0",
+                 "    k = -1",
                  "    try:",
                  "        for n in range(n0, n1):",
                  "            t = t0 + n * h",
@@ -159,12 +160,13 @@ class PythonBackend(SteppingBackend):
                 lines.append(f"            if s > 1: return n, {k}, s, None")
             else:
                 env[f"p{k}"] = op.fn
+                lines.append(f"            k = {k}")  # which op raised, to name its component
                 lines.append(f"            p{k}(t, h)" if op.action == "step" else f"            p{k}({addr})")
         lines += ["        return n1, -1, 0, None",
                   "    except KeyboardInterrupt as e:",
                   "        return n, -2, 0, e",
                   "    except Exception as e:",
-                  "        return n, -3, 0, e"]
+                  "        return n, -3, k, e"]
         self.source = "\n".join(lines)
         self._env = env  # keeps the ctypes argument objects alive
         exec(compile(self.source, "<cosim step loop>", "exec"), env)
@@ -178,8 +180,8 @@ class PythonBackend(SteppingBackend):
             return StepOutcome(n1)
         if k == -2:
             return StepOutcome(n, interrupted=True, error=exc)
-        if k == -3:
-            return StepOutcome(n, error=exc)
+        if k == -3:  # a Python-side op raised; ``status`` carries its index (-1: none yet)
+            return StepOutcome(n, failed_op=status if status >= 0 else None, error=exc)
         return StepOutcome(n, failed_op=k, status=status)
 
 
@@ -366,8 +368,7 @@ class Master:
         sp = staging.ctypes.data
 
         def gather(address: int) -> None:
-            n = (address - base - row * stride) // stride + row
-            staging[:] = R[n, idx]
+            staging[:] = R[(address - base) // stride, idx]  # address is that of the source row
             write(sp)
         # offset 0: gather() receives the row address and picks its columns itself
         return Op(comp, "write", "gather", "R", row, 0, len(names), gather)
@@ -407,39 +408,30 @@ class Master:
         error: BaseException | None = None
         stopped_in: str | None = None
         interrupted = False
-        done = 0
+        done = 0                          # rows 0..done are complete (row 0 once initialized)
         try:
             self._initialize(blocks, R, I, start_time, stop_time, parameters)
-        except KeyboardInterrupt as exc:
-            error, interrupted, stopped_in = exc, True, None
-            n_done = -1
-        except FMUError as exc:
-            error, stopped_in, n_done = exc, exc.instance, -1
-        else:
-            n_done = 0
-            try:
-                ops = self._ops(blocks, R, source_row)
-                plan = StepPlan(start_time, step_size, R, I, ops)
-                self.backend.prepare(plan)
-                log.info("initialized; stepping %d steps of %g s (%s, order %s, %s backend)", n_steps, step_size,
-                         self.exchange, ", ".join(self.order), self.backend.name)
-                self._loop(n_done, n_steps, chunk, progress, ops, start_time, step_size)
-            except _Stop as stop:
-                n_done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
-            except KeyboardInterrupt as exc:  # before the first chunk started: nothing stepped yet
-                error, interrupted = exc, True
-            else:
-                n_done = n_steps
-            done = n_done
+            ops = self._ops(blocks, R, source_row)
+            self.backend.prepare(StepPlan(start_time, step_size, R, I, ops))
+            log.info("initialized; stepping %d steps of %g s (%s, order %s, %s backend)", n_steps, step_size,
+                     self.exchange, ", ".join(self.order), self.backend.name)
+            self._loop(0, n_steps, chunk, progress, ops, start_time, step_size)
+            done = n_steps
+        except _Stop as stop:
+            done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
+        except KeyboardInterrupt as exc:  # in initialization or before the first chunk: nothing stepped
+            error, interrupted = exc, True
+        except FMUError as exc:           # in initialization
+            error, stopped_in = exc, exc.instance
         wall = _time.perf_counter() - wall0
-        rows = max(done, 0) + 1 if n_done >= 0 else 1
+        rows = done + 1
         time = start_time + np.arange(rows) * step_size
         columns: dict[str, np.ndarray] = {c: R[:rows, k].copy() for k, c in enumerate(rcols)}
         for k, c in enumerate(icols):
             columns[c] = I[:rows, k].copy()
         if error is not None and not interrupted:
             log.debug("run stopped: %s", error)
-        return RunResult(time, columns, max(done, 0), n_steps, self.exchange, list(self.order), step_size,
+        return RunResult(time, columns, done, n_steps, self.exchange, list(self.order), step_size,
                          wall, error, stopped_in, interrupted)
 
     def _loop(self, n_done: int, n_steps: int, chunk: int, progress: Callable[[int, int], None] | None,
@@ -453,19 +445,20 @@ class Master:
                 if progress is not None:
                     progress(n_done, n_steps)
                 t = start_time + n_done * step_size
-                if out.failed_op is not None:
-                    op = ops[out.failed_op]
+                if out.interrupted:
+                    raise _Stop(n_done, out.error, None, interrupted=True)
+                op = ops[out.failed_op] if out.failed_op is not None else None
+                if out.error is not None:      # a Python-side op raised
+                    err = out.error
+                    if isinstance(err, FMUError) and err.time is None:
+                        err.time = t
+                    where = getattr(err, "instance", None) or (op.component.name if op is not None else None)
+                    raise _Stop(n_done, err, where)
+                if op is not None:             # a raw fmi2 call returned a bad status
                     fail = getattr(op.component, "fail", None)
                     error = (fail(op.function, out.status, t) if fail
                              else FMUError(op.component.name, op.function, out.status, t))
                     raise _Stop(n_done, error, op.component.name)
-                if out.interrupted:
-                    raise _Stop(n_done, out.error, None, interrupted=True)
-                if out.error is not None:
-                    err = out.error
-                    if isinstance(err, FMUError) and err.time is None:
-                        err.time = t
-                    raise _Stop(n_done, err, getattr(err, "instance", None))
         except KeyboardInterrupt as exc:
             raise _Stop(n_done, exc, None, interrupted=True) from None
 

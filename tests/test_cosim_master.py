@@ -157,6 +157,21 @@ def test_fmu_error_mid_run_keeps_partial_results(tmp_path: Path, caplog: pytest.
     assert len(cols["time"]) == 51 and cols["time"][-1] == pytest.approx(0.5)
 
 
+@pytest.mark.parametrize("raised", [ValueError("law broke"), FMUError("controller", "law")])
+def test_python_component_error_names_the_component_and_the_time(raised: Exception) -> None:
+    def law_failing(t: float, x: float) -> float:
+        if t >= 0.5 - 1e-12:
+            raise raised
+        return law(t, x)
+    r, ctrl = _run("gauss-seidel", law_fn=law_failing)
+    assert not r.completed and not r.interrupted and r.error is raised
+    assert r.stopped_in == "controller" and r.steps_done == 50 and r.time[-1] == pytest.approx(0.5)
+    assert "stopped in controller at t=0.5 s" in r.stop_message()
+    if isinstance(raised, FMUError):        # raised without a time: the master fills it in, message too
+        assert raised.time == pytest.approx(0.5) and "at t=0.5 s" in str(raised)
+    assert ctrl.closed == 1
+
+
 def test_fmu_error_survives_a_process_boundary() -> None:
     import pickle
     e = pickle.loads(pickle.dumps(FMUError("plant", "fmi2DoStep", 3, 70.01, "state is not finite")))
