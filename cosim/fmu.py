@@ -12,6 +12,7 @@ place, :meth:`FMUComponent.fail`, which also records that the instance must not 
 from __future__ import annotations
 
 import ctypes
+import itertools
 import logging
 import shutil
 from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
@@ -35,6 +36,24 @@ FMU_LOG = logging.getLogger("cosim.fmu")
 _LEVELS = {0: logging.DEBUG, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL,
            5: logging.INFO}
 _KIND_OF_TYPE: dict[str, Kind] = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "Enumeration": "Integer"}
+
+# fmpy's variadic-formatting proxy (fmpy.logging.addLoggerProxy) keeps ONE Python logger per
+# process: the last one registered gets every FMU's messages. A logger owned by an instance would
+# be called after that instance was garbage collected (a segfault), so there is one logger for the
+# process, never freed, routing by the componentEnvironment each instance registers (its name).
+_ENV_NAMES: dict[int, str] = {}
+_ENV_IDS = itertools.count(1)
+
+
+def _route_log(env: int | None, instance: bytes | None, status: int, category: bytes | None,
+               message: bytes | None) -> None:
+    name = _ENV_NAMES.get(env or 0) or (instance or b"").decode("utf-8", "replace") or "unknown"
+    text = (message or b"").decode("utf-8", "replace")
+    cat = (category or b"").decode("utf-8", "replace")
+    FMU_LOG.getChild(name).log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
+
+
+_LOGGER = fmi2.fmi2CallbackLoggerTYPE(_route_log)
 
 
 def load_model_description(path: str | Path, validate: bool = True) -> ModelDescription:
@@ -116,43 +135,37 @@ class FMUComponent(Component):
         except Exception as exc:
             self._cleanup_files()
             raise FMUError(self.name, "load shared library", detail=str(exc)) from exc
-        dll = self._slave.dll
-        self._getR = _proto(dll, "fmi2GetReal", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._setR = _proto(dll, "fmi2SetReal", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._getI = _proto(dll, "fmi2GetInteger", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._setI = _proto(dll, "fmi2SetInteger", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._getB = _proto(dll, "fmi2GetBoolean", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._setB = _proto(dll, "fmi2SetBoolean", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
-        self._doStep = _proto(dll, "fmi2DoStep", c_int, c_void_p, c_double, c_double, c_int)
-        # The callbacks struct and the Python logger must outlive the instance: keep references.
-        self._logger_cb = fmi2.fmi2CallbackLoggerTYPE(self._on_log)
-        cbs = fmi2.fmi2CallbackFunctions()
-        cbs.logger = self._logger_cb
-        cbs.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        cbs.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmpy.free)
-        from fmpy.logging import addLoggerProxy  # formats the variadic message in C
-        addLoggerProxy(byref(cbs))
-        self._callbacks = cbs
+        self._env = next(_ENV_IDS)
+        _ENV_NAMES[self._env] = self.name
         try:
+            dll = self._slave.dll
+            self._getR = _proto(dll, "fmi2GetReal", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._setR = _proto(dll, "fmi2SetReal", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._getI = _proto(dll, "fmi2GetInteger", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._setI = _proto(dll, "fmi2SetInteger", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._getB = _proto(dll, "fmi2GetBoolean", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._setB = _proto(dll, "fmi2SetBoolean", c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+            self._doStep = _proto(dll, "fmi2DoStep", c_int, c_void_p, c_double, c_double, c_int)
+            # The callbacks struct (with its memory callbacks) must outlive the instance: keep it.
+            cbs = fmi2.fmi2CallbackFunctions()
+            cbs.logger = _LOGGER
+            cbs.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+            cbs.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmpy.free)
+            cbs.componentEnvironment = self._env
+            from fmpy.logging import addLoggerProxy  # formats the variadic message in C
+            addLoggerProxy(byref(cbs))
+            self._callbacks = cbs
             self._slave.instantiate(callbacks=cbs, loggingOn=self._logging_on)
-        except Exception as exc:
+        except Exception as exc:    # nothing instantiated: unload, remove the extraction
             self._slave.freeLibrary()
             self._slave = None
             self._cleanup_files()
-            raise FMUError(self.name, "fmi2Instantiate", detail="returned NULL; see the FMU's log above"
-                           if "Failed" in str(exc) else str(exc)) from exc
+            _ENV_NAMES.pop(self._env, None)
+            if "Failed to instantiate" in str(exc):
+                raise FMUError(self.name, "fmi2Instantiate", detail="returned NULL; see the FMU's log above") from exc
+            raise FMUError(self.name, "load", detail=f"{type(exc).__name__}: {exc}") from exc
         self._c = self._slave.component
         self._state = "instantiated"
-
-    def _on_log(self, env: int, instance: bytes | None, status: int, category: bytes | None,
-                message: bytes | None) -> None:
-        text = (message or b"").decode("utf-8", "replace")
-        cat = (category or b"").decode("utf-8", "replace")
-        # Route by the instance name the FMU passes: fmpy's variadic-formatting proxy keeps one
-        # Python callback per process, so with two FMUs this method may receive both FMUs' messages.
-        inst = (instance or b"").decode("utf-8", "replace") or self.name
-        log = self.log if inst == self.name else FMU_LOG.getChild(inst)
-        log.log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
 
     def _cleanup_files(self) -> None:
         if self._unzipdir:
@@ -215,6 +228,7 @@ class FMUComponent(Component):
         finally:
             self._c = None
             self._state = "freed"
+            _ENV_NAMES.pop(self._env, None)
             try:
                 self._slave.freeLibrary()
             except Exception:  # pragma: no cover - unloading is best effort

@@ -286,3 +286,32 @@ def test_one_output_driving_two_inputs_is_gathered() -> None:
     assert "gather" in functions
     np.testing.assert_array_equal(got[:, 0], r["plant.x"][:-1])
     np.testing.assert_array_equal(got[:, 1], r["plant.x"][:-1])
+
+
+def test_fmu_messages_after_another_instance_was_dropped_reach_their_logger() -> None:
+    """fmpy's logger proxy keeps the last registered Python logger for the whole process: a logger
+    owned by a dropped instance was called after it was freed (a segfault). Run in a child."""
+    import subprocess
+    import sys
+    script = f"""
+import gc, logging, math
+logging.basicConfig(level=logging.WARNING, format="%(name)s|%(message)s")
+from cosim.fmu import FMUComponent
+a = FMUComponent({str(PLANT_FMU)!r}, "first")
+a.setup(0.0, 1.0, {{}})
+a.exit_initialization()
+b = FMUComponent({str(PLANT_FMU)!r}, "second")
+b.close()
+del b
+gc.collect()
+junk = [bytearray(4096) for _ in range(20000)]   # reuse the memory a freed callback had
+try:
+    a.set_value("T1", math.inf)
+except Exception as e:
+    print(type(e).__name__)
+a.close()
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "FMUError"
+    assert any(ln.startswith("cosim.fmu.first|") and "T1" in ln for ln in p.stderr.splitlines()), p.stderr
