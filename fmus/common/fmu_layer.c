@@ -789,11 +789,18 @@ static uint64_t snap_checksum(const fmu_model *M, const unsigned char *blk) {
     return fnv1a(h, blk + snap_model_offset(M), M->model_size);
 }
 
-static int valid_fsm_state(int32_t st, int32_t type) {
-    const int32_t common = ST_INSTANTIATED | ST_INIT_MODE | ST_TERMINATED | ST_ERROR;
-    const int32_t own = type == (int32_t)fmi2CoSimulation ? (ST_STEP_COMPLETE | ST_STEP_FAILED)
-                                                          : (ST_EVENT_MODE | ST_CONT_MODE);
-    return st != 0 && (st & (st - 1)) == 0 && (st & (common | own)) != 0; /* exactly one legal bit */
+/* The stored state is one legal bit of this interface type, and a state past initialization has
+ * a built model block (only those are checked by the model's check_state, and stepping or
+ * reading an unbuilt block would run the model on zeros).  The bit test is done in unsigned
+ * arithmetic: the word comes from a file, and st - 1 overflows for INT32_MIN (finding H4). */
+static int valid_fsm_state(int32_t st, int32_t type, int32_t initialized) {
+    const uint32_t u = (uint32_t)st;
+    const uint32_t common = ST_INSTANTIATED | ST_INIT_MODE | ST_TERMINATED | ST_ERROR;
+    const uint32_t own = type == (int32_t)fmi2CoSimulation ? (ST_STEP_COMPLETE | ST_STEP_FAILED)
+                                                           : (ST_EVENT_MODE | ST_CONT_MODE);
+    const uint32_t built = ST_EVENT_MODE | ST_CONT_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED | ST_TERMINATED;
+    if (u == 0u || (u & (u - 1u)) != 0u || (u & (common | own)) == 0u) return 0; /* one legal bit */
+    return !(u & built) || initialized == 1;
 }
 
 /* Check that a block is a state of this model and interface type, fully: every header field, the
@@ -819,7 +826,7 @@ static int snap_valid(const fmu_instance *c, const void *blk, size_t size, const
              h.model_offset != snap_model_offset(M))
         *why = "its sizes or offsets do not match this model";
     else if (h.fmu_type != (int32_t)c->type) *why = "was taken from an instance of the other fmuType";
-    else if (!valid_fsm_state(h.fsm_state, h.fmu_type) || (h.initialized & ~1) || (h.dirty & ~1) ||
+    else if (!valid_fsm_state(h.fsm_state, h.fmu_type, h.initialized) || (h.initialized & ~1) || (h.dirty & ~1) ||
              (h.stop_defined & ~1) || (h.tol_defined & ~1) || !isfinite(h.time) || !isfinite(h.start_time) ||
              !isfinite(h.stop_time) || !isfinite(h.tolerance))
         *why = "its header holds impossible values";
