@@ -135,6 +135,12 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
         snprintf(msg, msg_len, "iso_confidence_min = %g must be <= 1", par->iso_confidence_min);
         return -1;
     }
+    if (ceil(par->h_comm_max / par->h_obs_max * (1.0 - ROV_NSUB_SLACK)) > ROV_CTRL_MAX_SUBSTEPS) {
+        snprintf(msg, msg_len,
+                 "h_comm_max / h_obs_max = %g / %g needs more than %g observer sub-steps per step",
+                 par->h_comm_max, par->h_obs_max, ROV_CTRL_MAX_SUBSTEPS);
+        return -1;
+    }
     if (par->redundant_thruster < 1 || par->redundant_thruster > ROV_CTRL_NT) {
         snprintf(msg, msg_len, "redundant_thruster = %d must be 1..4", par->redundant_thruster);
         return -1;
@@ -150,6 +156,49 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
     }
     if (par->reconfig_enabled != 0 && par->reconfig_enabled != 1) {
         snprintf(msg, msg_len, "reconfig_enabled = %d must be 0 or 1", par->reconfig_enabled);
+        return -1;
+    }
+    if (msg_len > 0)
+        msg[0] = '\0';
+    return 0;
+}
+
+static int is_flag(int v)
+{
+    return v == 0 || v == 1;
+}
+
+int rov_ctrl_check_state(const rov_ctrl *c, char *msg, size_t msg_len)
+{
+    char dummy[1];
+    if (msg == NULL || msg_len == 0) {
+        msg = dummy;
+        msg_len = sizeof dummy;
+    }
+    if (rov_ctrl_check_params(&c->par, msg, msg_len) != 0)
+        return -1;
+    if (!rov_ctrl_finite(c)) {
+        snprintf(msg, msg_len, "a number of the controller state is not finite");
+        return -1;
+    }
+    if (!is_flag(c->started) || !is_flag(c->armed) || !is_flag(c->fault_detected)
+        || !is_flag(c->reconfigured)) {
+        snprintf(msg, msg_len, "flags started %d, armed %d, fault_detected %d, reconfigured %d "
+                 "must be 0 or 1", c->started, c->armed, c->fault_detected, c->reconfigured);
+        return -1;
+    }
+    /* compute_command indexes T[] with fault_thruster - 1 once reconfigured */
+    if (c->fault_thruster < 0 || c->fault_thruster > ROV_CTRL_NT
+        || (c->fault_thruster != 0 && !c->fault_detected)
+        || (c->reconfigured && c->fault_thruster == 0)) {
+        snprintf(msg, msg_len, "fault_thruster = %d (detected %d, reconfigured %d) is impossible",
+                 c->fault_thruster, c->fault_detected, c->reconfigured);
+        return -1;
+    }
+    if (c->hist_count < 0 || c->hist_count > ROV_CTRL_HIST || c->hist_next < 0
+        || c->hist_next >= ROV_CTRL_HIST || c->n_iso < 0) {
+        snprintf(msg, msg_len, "history count %d, index %d or isolation count %d out of range",
+                 c->hist_count, c->hist_next, c->n_iso);
         return -1;
     }
     if (msg_len > 0)

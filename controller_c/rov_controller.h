@@ -88,11 +88,25 @@ typedef struct {
     int reconfigured;
 } rov_ctrl;
 
+/* Most observer RK4 sub-steps one rov_ctrl_step may take, ceil(h_comm_max / h_obs_max), enforced
+ * by rov_ctrl_check_params.  Without a bound a tiny h_obs_max (1e-300 is finite and > 0) makes a
+ * step run for ever and the sub-step count overflow int.  1e6 sub-steps (4e6 evaluations of the
+ * nominal model) stay well under a second; the default needs 25, and any h_obs_max a user means
+ * (down to 2.5e-8 s at the default h_comm_max) is still accepted. */
+#define ROV_CTRL_MAX_SUBSTEPS 1e6
+
 /* Defaults documented in controller_c/README.md and in the FMU's modelDescription. */
 void rov_ctrl_default_params(rov_ctrl_params *par);
 
 /* 0 if usable; otherwise -1 and a one-line reason naming the parameter in msg. */
 int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len);
+
+/* 0 if c can be stepped: its parameters pass rov_ctrl_check_params, every number is finite
+ * (rov_ctrl_finite), the flags are 0 or 1, fault_thruster is 0..4 (and set whenever the controller
+ * is reconfigured), the history indices are in range.  Otherwise -1 and the reason in msg.  For a
+ * struct that did not come from rov_ctrl_init/rov_ctrl_step (an FMU state read from a file): the
+ * step indexes arrays with these fields. */
+int rov_ctrl_check_state(const rov_ctrl *c, char *msg, size_t msg_len);
 
 /* Observer at rest at zp0 (velocity and disturbance estimates 0), FDI idle, and the command for
  * the start inputs computed, so c->T is valid before the first step (Jacobi engines use it). */

@@ -121,6 +121,14 @@ static void ctrl_inputs(void *model, const void *vars) {
     }
 }
 
+/* A controller block from an FMU state (possibly a file): everything rov_ctrl_step relies on
+ * (it indexes thruster arrays with the block's fault_thruster and history index). */
+int ROVController_check_state(const void *model, char *msg, size_t msg_len) {
+    const ctrl_model *m = (const ctrl_model *)model;
+    if (inputs_finite(m, msg, msg_len) != 0) return -1;
+    return rov_ctrl_check_state(&m->c, msg, msg_len);
+}
+
 static void ctrl_outputs(const void *model, void *vars, double t) {
     const ctrl_model *m = (const ctrl_model *)model;
     ROVController_vars *v = (ROVController_vars *)vars;

@@ -172,6 +172,64 @@ static void test_params(void)
     bad.fdi_enabled = 2;
     CHECK(rov_ctrl_check_params(&bad, msg, sizeof msg) != 0 && strstr(msg, "fdi_enabled"),
           "fdi_enabled 2: %s", msg);
+    /* finite and > 0, but a step would need 2.5e297 observer sub-steps (never ending, and the
+     * sub-step count does not fit an int) */
+    bad = par;
+    bad.h_obs_max = 1e-300;
+    CHECK(rov_ctrl_check_params(&bad, msg, sizeof msg) != 0 && strstr(msg, "h_obs_max"),
+          "h_obs_max 1e-300: %s", msg);
+    /* exactly at the bound is accepted: 0.025 / 2.5e-8 = 1e6 sub-steps */
+    bad = par;
+    bad.h_obs_max = bad.h_comm_max / ROV_CTRL_MAX_SUBSTEPS;
+    CHECK(rov_ctrl_check_params(&bad, msg, sizeof msg) == 0, "h_obs_max at the bound refused: %s",
+          msg);
+    bad.h_obs_max *= 0.99;
+    CHECK(rov_ctrl_check_params(&bad, msg, sizeof msg) != 0, "h_obs_max below the bound accepted");
+}
+
+/* A struct that did not come from init/step (an FMU state from a file) is checked before use. */
+static void test_check_state(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c, bad;
+    char msg[256];
+    const double zp[3] = {0.1, -0.2, 0.3}, zd[3] = {1.0, 1.0, M_PI / 6};
+    int k;
+    rov_ctrl_default_params(&par);
+    rov_ctrl_init(&c, &par, 0.0, zp, zd);
+    for (k = 0; k < 10; ++k)
+        rov_ctrl_step(&c, 0.01 * k, 0.01, zp, zd);
+    CHECK(rov_ctrl_check_state(&c, msg, sizeof msg) == 0, "a stepped controller refused: %s", msg);
+
+    bad = c;
+    bad.reconfigured = 1; /* reconfigured without an isolated thruster: T[-1] */
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "fault_thruster"),
+          "reconfigured with fault_thruster 0: %s", msg);
+    bad = c;
+    bad.fault_detected = 1;
+    bad.fault_thruster = 5;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "fault_thruster 5 accepted");
+    bad = c;
+    bad.fault_thruster = 2; /* isolated but never detected */
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "isolated without detection accepted");
+    bad = c;
+    bad.hist_next = ROV_CTRL_HIST;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "history"),
+          "hist_next out of range: %s", msg);
+    bad = c;
+    bad.hist_count = -1;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "hist_count -1 accepted");
+    bad = c;
+    bad.armed = 7;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "armed 7 accepted");
+    bad = c;
+    bad.par.redundant_thruster = 0;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "redundant_thruster"),
+          "redundant_thruster 0: %s", msg);
+    bad = c;
+    bad.xi_pred[1] = NAN;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "finite"),
+          "NaN prediction: %s", msg);
 }
 
 static void test_thrust_map(void)
@@ -485,6 +543,7 @@ int main(int argc, char **argv)
 {
     const int quick = argc > 1 && strcmp(argv[1], "quick") == 0;
     test_params();
+    test_check_state();
     test_thrust_map();
     test_init_allocation();
     test_step_contract();
