@@ -27,15 +27,18 @@ import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 from . import __version__
 from .errors import CosimError, FMUError, ScenarioError
 
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelDescription
+
 __all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
 
 PROG = "rov-cosim"
-PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign_cli", "cosim.campaign", "cosim.benchmark")
+PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign_cli", "cosim.campaign")
 EXIT_OK, EXIT_STOPPED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 Runner = Callable[[argparse.Namespace], int]
@@ -77,7 +80,8 @@ def setup_logging(verbose: int, quiet: bool = False) -> None:
 
 def add_common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-v", "--verbose", action="count", default=0,
-                   help="more messages (-v: info, -vv: debug, FMU log messages and tracebacks)")
+                   help="more messages (-v: info, -vv: debug and tracebacks); FMU warnings and errors are "
+                        "always shown")
     p.add_argument("-q", "--quiet", action="store_true", help="errors only, no progress bar")
 
 
@@ -147,6 +151,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
     p.add_argument("--backend", default="python", metavar="NAME",
                    help="stepping loop: python (default) or compiled (cosim.fastloop, if a C compiler is there)")
+    p.add_argument("--debug-logging", action="store_true",
+                   help="switch the FMUs' own logging on (every FMI call; shown with -vv)")
     return _run
 
 
@@ -169,10 +175,11 @@ def _run(a: argparse.Namespace) -> int:
     bar = _Progress(not a.quiet, sc.name)
     try:
         if a.ssp:
-            result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar, backend=a.backend)
+            result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar, backend=a.backend,
+                                         logging_on=a.debug_logging)
         else:
             result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar,
-                              backend=a.backend)
+                              backend=a.backend, logging_on=a.debug_logging)
     finally:
         bar.close()
     outputs = write_outputs(result, sc, out, plots=not a.no_plots)
@@ -285,17 +292,8 @@ def _configure_engine(p: argparse.ArgumentParser) -> Runner:
 
 
 def _engine(a: argparse.Namespace) -> int:
-    import shutil
-    import tempfile
-
     from .engines import DEFAULT_RECORD, run_engine
-    cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD)
-    names = [n for n in cols if n != "time"]
-    with tempfile.NamedTemporaryFile("w", suffix=".csv", delete=False) as fh:
-        fh.write(",".join(["time"] + names) + "\n")
-        for k in range(len(cols["time"])):
-            fh.write(",".join(repr(float(cols[n][k])) for n in ["time"] + names) + "\n")
-    shutil.move(fh.name, a.output)
+    cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD, csv_out=a.output)
     t_det = cols.get("controller.t_detect")
     iso = cols.get("controller.fault_thruster")
     print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}"
@@ -343,7 +341,7 @@ def _info(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _markdown_table(md) -> str:
+def _markdown_table(md: ModelDescription) -> str:
     rows = [f"**{md.modelName}** (FMI {md.fmiVersion} Co-Simulation, modelIdentifier `{md.coSimulation.modelIdentifier}`)", "",
             "| name | causality | variability | type | start | unit | description |", "|---|---|---|---|---|---|---|"]
     order = {"input": 0, "output": 1, "parameter": 2}
@@ -373,12 +371,32 @@ def _load_plugins() -> None:
         ep.load()
 
 
+_DESCRIPTION = f"""\
+Co-simulation master for the fault-tolerant ROV FMUs (ROVPlant.fmu, ROVController.fmu), built on FMPy.
+
+Run the paper's scenario (Section V) and write CSV, summary, Figs 2-5 and a report:
+
+    {PROG} run --out results/paper
+
+Show the interface of an FMU, check a scenario and the FMUs:
+
+    {PROG} info build/ROVController.fmu
+    {PROG} validate --scenario my.toml
+
+Pack the system as SSP 1.0 and run it in libcosim:
+
+    {PROG} pack-ssp -o build/rov_system.ssp
+    {PROG} engine libcosim build/rov_system.ssp -o libcosim.csv
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
     _load_plugins()
     parser = argparse.ArgumentParser(
-        prog=PROG, description="Co-simulation master for the fault-tolerant ROV FMUs (ROVPlant.fmu, ROVController.fmu), "
-        "built on FMPy.", epilog=f"Run '{PROG} <command> --help' for the options of a command. "
-        f"Example: {PROG} run --out results/paper")
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter, description=_DESCRIPTION,
+        epilog=f"Run '{PROG} <command> --help' for the options of a command.\n\n"
+               "Exit codes: 0 done, 1 the run stopped early (FMU error) or a file is bad, 2 bad usage or an\n"
+               "invalid scenario, 130 interrupted (Ctrl-C; what was recorded is written).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for cmd in COMMANDS.values():

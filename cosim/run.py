@@ -52,13 +52,19 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
              plant_factory: Callable[[], Component] | None = None,
              controller_factory: Callable[[], Component] | None = None,
              validate: bool = True, progress: Callable[[int, int], None] | None = None,
-             backend: str = "python", record: dict[str, list[str]] | None = None) -> RunResult:
-    """Load both components, run the scenario, close them (always), return what was recorded."""
+             backend: str = "python", record: dict[str, list[str]] | None = None,
+             logging_on: bool = False) -> RunResult:
+    """Load both components, run the scenario, close them (always), return what was recorded.
+
+    ``logging_on`` switches the FMUs' own logging on (messages at DEBUG level of ``cosim.fmu.*``).
+    """
     plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
     with ExitStack() as stack:
-        p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate)
+        p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate,
+                                                               logging_on=logging_on)
         stack.enter_context(p)
-        c = controller_factory() if controller_factory else FMUComponent(ctrl_path, CONTROLLER, validate=validate)
+        c = controller_factory() if controller_factory else FMUComponent(ctrl_path, CONTROLLER, validate=validate,
+                                                                         logging_on=logging_on)
         stack.enter_context(c)
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
         step = scenario.step or c.default_step or DEFAULT_STEP
@@ -103,7 +109,7 @@ def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, pl
 
 def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool = True,
                         progress: Callable[[int, int], None] | None = None, backend: str = "python",
-                        exchange: str | None = None) -> RunResult:
+                        exchange: str | None = None, logging_on: bool = False) -> RunResult:
     """Run the system of an SSP archive: its components, connections and bound parameter values.
 
     The scenario supplies the horizon, the exchange scheme and the step (else the SSP's OSP step
@@ -112,7 +118,8 @@ def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool =
     from .ssp import open_ssp
 
     with open_ssp(ssp) as spec, ExitStack() as stack:
-        comps = [stack.enter_context(FMUComponent(c.source, c.name, validate=validate)) for c in spec.components]
+        comps = [stack.enter_context(FMUComponent(c.source, c.name, validate=validate, logging_on=logging_on))
+                 for c in spec.components]
         names = [c.name for c in comps]
         order = [CONTROLLER, PLANT] if set(names) == {CONTROLLER, PLANT} else names
         by_name = {c.name: c for c in comps}

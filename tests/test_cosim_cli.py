@@ -39,6 +39,8 @@ def paper(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_help_in_the_spirit_of_fmpy() -> None:
     p = cli("--help")
     assert p.returncode == 0
+    # like `fmpy --help`: runnable examples first, then the commands; and what the exit codes mean
+    assert "    rov-cosim run --out results/paper\n" in p.stdout and "Exit codes: 0 done" in p.stdout
     for sub in ("run", "validate", "pack-ssp", "info", "engine"):
         assert sub in p.stdout
         q = cli(sub, "--help")
@@ -113,6 +115,17 @@ def test_info_and_validate_fmus() -> None:
     v = cli("validate", "--fmus", str(BUILD))
     assert v.returncode == 0, v.stderr
     assert "ROVPlant.fmu: ok" in v.stdout and "ROVController.fmu: ok" in v.stdout
+
+
+@needs_fmus
+def test_debug_logging_shows_the_fmus_own_messages(tmp_path: Path) -> None:
+    quiet = cli("run", "-vv", "--stop", "0.05", "--out", str(tmp_path / "a"), "--no-plots", "--no-validate")
+    loud = cli("run", "-vv", "--debug-logging", "--stop", "0.05", "--out", str(tmp_path / "b"), "--no-plots",
+               "--no-validate")
+    assert quiet.returncode == 0 and loud.returncode == 0, loud.stderr
+    assert "cosim.fmu.plant: [logAll] fmi2DoStep" not in quiet.stderr
+    assert "cosim.fmu.plant: [logAll] fmi2DoStep" in loud.stderr
+    assert "cosim.fmu.controller: [logAll] fmi2DoStep" in loud.stderr
 
 
 @needs_fmus
