@@ -21,16 +21,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import logging
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from .errors import CosimError
+
+if TYPE_CHECKING:
+    from .system import SystemSpec
 
 __all__ = ["run_engine", "ENGINES", "DEFAULT_RECORD", "EngineError"]
 
@@ -138,7 +143,7 @@ def drive_ecos(ssp: str, stop: float, step: float | None, record: list[str], out
     _write(out, record, rows)
 
 
-def _kinds(spec, record: list[str]) -> list[str]:
+def _kinds(spec: SystemSpec, record: list[str]) -> list[str]:
     from fmpy.model_description import read_model_description
     cache: dict[str, dict[str, str]] = {}
     out = []
@@ -176,8 +181,12 @@ ENGINES: dict[str, Callable[[str, float, float | None, list[str], str], None]] =
 
 
 def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = None,
-               record: Sequence[str] = DEFAULT_RECORD, timeout: float = 300.0) -> dict[str, np.ndarray]:
-    """Run ``engine`` on ``ssp`` in a child process; columns by name (``time`` included)."""
+               record: Sequence[str] = DEFAULT_RECORD, timeout: float = 300.0,
+               csv_out: str | Path | None = None) -> dict[str, np.ndarray]:
+    """Run ``engine`` on ``ssp`` in a child process; columns by name (``time`` included).
+
+    ``csv_out``: also keep the CSV the child wrote there.
+    """
     if engine not in ENGINES:
         raise EngineError(f"unknown engine {engine!r} (have {', '.join(ENGINES)})")
     from .results import read_csv
@@ -197,7 +206,10 @@ def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = N
         if p.returncode != 0 or not os.path.exists(out):
             tail = (p.stderr or p.stdout).strip().splitlines()[-5:]
             raise EngineError(f"{engine}: process exited with {p.returncode}: " + " | ".join(tail))
-        return read_csv(out)
+        cols = read_csv(out)
+        if csv_out is not None:
+            shutil.move(out, csv_out)
+        return cols
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -209,10 +221,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--record", default=",".join(DEFAULT_RECORD))
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")  # stderr, read back by run_engine
     try:
         ENGINES[a.engine](os.path.abspath(a.ssp), a.stop, a.step, a.record.split(","), a.out)
     except Exception as exc:  # the parent reports it; a crash in C shows as a signal exit instead
-        print(f"{a.engine}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        logging.getLogger("cosim.engines").error("%s: %s: %s", a.engine, type(exc).__name__, exc)
         return 1
     return 0
 
