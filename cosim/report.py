@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from .plots import FIGURES
 
@@ -18,8 +18,12 @@ def _n(v: Any, fmt: str = ".4g", unit: str = "") -> str:
     return f"{v:{fmt}}{unit}"
 
 
-def write_report(summary: dict[str, Any], out_dir: str | Path, name: str = "report.md") -> Path:
+def write_report(summary: dict[str, Any], out_dir: str | Path, figures: Sequence[str | Path] = (),
+                 name: str = "report.md") -> Path:
+    """report.md in ``out_dir`` with the numbers and the ``figures`` this run wrote (PNGs of an
+    earlier run left in the directory are not shown as this run's)."""
     out = Path(out_dir)
+    shown = {Path(f).name for f in figures}
     s = summary
     det, iso = s["detection"], s["isolation"]
     pre, rec, peak = s["errors_pre_fault"], s.get("errors_recovered") or {}, s.get("errors_after_fault_peak") or {}
@@ -51,7 +55,7 @@ def write_report(summary: dict[str, Any], out_dir: str | Path, name: str = "repo
         lines.append(f"| max abs {k} before the fault / peak after | {_n(e['pre_fault_max'], '.2e')} / {_n(e['after_fault_peak'], '.2e')} |")
     lines += ["", "Checks: " + ", ".join(f"{k} = {_n(v)}" for k, v in s["checks"].items()), ""]
     for fname, caption in FIGURES.items():
-        if (out / fname).exists():
+        if fname in shown:
             lines += [f"## {caption}", "", f"![{caption}]({fname})", ""]
     p = out / name
     p.write_text("\n".join(lines), encoding="utf-8")

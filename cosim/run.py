@@ -103,7 +103,7 @@ def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, pl
                         scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
                         title=scenario.name)
     js = write_summary(summary, out / "summary.json")
-    rep = write_report(summary, out)
+    rep = write_report(summary, out, figs)
     return Outputs(csv, js, rep, figs, summary)
 
 

@@ -76,3 +76,14 @@ def test_fault_free_run_raises_no_alarm() -> None:
     assert s["isolation"]["thruster"] == 0
     assert s["errors_pre_fault"]["window_s"] == [40.0, 100.0]
     assert s["checks"]["pre_fault_within_tolerance"] is True and s["checks"]["no_false_alarm"] is True
+
+
+def test_report_shows_only_the_figures_of_this_run(tmp_path: Path) -> None:
+    from cosim.run import write_outputs
+    sc = parse_scenario("")
+    t = np.arange(0, 101) * 0.1
+    first = write_outputs(_result(t), sc, tmp_path)
+    assert len(first.figures) == 4 and all(f"]({f.name})" in first.report.read_text() for f in first.figures)
+    again = write_outputs(_result(t), sc, tmp_path, plots=False)   # the PNGs of the first run stay behind
+    assert again.figures == [] and all(f.exists() for f in first.figures)
+    assert "![" not in again.report.read_text()
