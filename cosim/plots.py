@@ -64,7 +64,8 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
                 ax.grid(alpha=0.3)
                 if j == 0:
                     ax.set_ylabel(ylabel(i))
-                    ax.legend(loc=legend_loc, fontsize=8)
+                    if ax.get_legend_handles_labels()[0]:   # a panel whose columns were not recorded has none
+                        ax.legend(loc=legend_loc, fontsize=8)
                 else:
                     ax.set_xlim(*zoom)
                     lo, hi = np.searchsorted(t, zoom)
