@@ -22,7 +22,7 @@ __all__ = ["Scenario", "Fault", "Evaluation", "load_scenario", "parse_scenario",
            "FAULT_TYPES", "PARAMETERS"]
 
 PARAMETERS = tuple(f"p{i}" for i in range(1, 10))
-# scenario spelling -> (plant fault_type code, whether the value is forced to 0)
+# scenario spelling -> plant fault_type code ("dead" is "stuck" at 0 N: Scenario.parameters forces the value)
 FAULT_TYPES = {"none": 0, "stuck": 1, "dead": 1, "incipient": 2}
 EXCHANGES = ("gauss-seidel", "jacobi")
 
