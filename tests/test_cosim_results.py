@@ -69,7 +69,7 @@ def test_summary_is_strict_json(tmp_path: Path) -> None:
 @pytest.mark.skipif(not HAVE_FMUS, reason="FMUs not built")
 def test_fault_free_run_raises_no_alarm() -> None:
     sc = parse_scenario('[fault]\ntype = "none"\n[experiment]\nstop = 100.0\n[perturbation]\nrelative = -0.1\n')
-    r = simulate(sc)
+    r = simulate(sc, fmu_dir=ROOT / "build")   # not the cwd's build/
     s = summarize(r, sc.with_overrides(step=r.step_size))
     assert r.completed and s["fault"] is None
     assert s["detection"]["time_s"] is None and not s["detection"]["false_alarm"]
