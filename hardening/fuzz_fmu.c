@@ -20,7 +20,8 @@
  * callbacks or an unsupported fmuType; an OK output is not finite; a Boolean is not 0/1; a status
  * is out of range; memory from allocateMemory is not given back after fmi2FreeInstance; restoring
  * an FMU state (also deserialized) does not replay the same trajectory bit for bit; fmi2Reset does
- * not give the same values as a fresh instance.
+ * not give the same values as a fresh instance; Model Exchange states do not read back as set, or
+ * derivatives returned with fmi2OK are not finite.
  */
 #define _POSIX_C_SOURCE 200809L /* clock_gettime */
 #include <float.h>
