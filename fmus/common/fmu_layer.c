@@ -584,6 +584,21 @@ fmi2Status fmi2Reset(fmi2Component comp) {
 /* Getters and setters                                                                             */
 /* ---------------------------------------------------------------------------------------------- */
 
+/* The variable vr of the given type (-1: String, of which there are none), or NULL, logged. */
+static const fmu_var_info *typed_var(const fmu_instance *c, const char *fn, int type, unsigned int vr) {
+    const fmu_var_info *v = find_var(c->model->desc, vr);
+    if (v == NULL) {
+        LOG_ERR(c, "%s: unknown value reference %u", fn, vr);
+        return NULL;
+    }
+    if (v->type != type) {
+        LOG_ERR(c, "%s: %s (vr %u) is a %s variable, not %s", fn, v->name, vr, type_name(v->type),
+                type_name(type));
+        return NULL;
+    }
+    return v;
+}
+
 /* Common checks of fmi2Get*: 0 if the values may be read. */
 static int get_prologue(fmu_instance *c, const char *fn, int type, const fmi2ValueReference vr[], size_t nvr,
                         const void *value) {
@@ -592,18 +607,8 @@ static int get_prologue(fmu_instance *c, const char *fn, int type, const fmi2Val
         LOG_ERR(c, "%s: vr[] and value[] must not be NULL when nvr = %zu", fn, nvr);
         return -1;
     }
-    for (size_t i = 0; i < nvr; i++) {
-        const fmu_var_info *v = find_var(c->model->desc, vr[i]);
-        if (v == NULL) {
-            LOG_ERR(c, "%s: unknown value reference %u", fn, vr[i]);
-            return -1;
-        }
-        if (v->type != type) {
-            LOG_ERR(c, "%s: %s (vr %u) is a %s variable, not %s", fn, v->name, vr[i], type_name(v->type),
-                    type_name(type));
-            return -1;
-        }
-    }
+    for (size_t i = 0; i < nvr; i++)
+        if (typed_var(c, fn, type, vr[i]) == NULL) return -1;
     return refresh(c, fn);
 }
 
@@ -671,18 +676,10 @@ static fmi2Status set_values(fmu_instance *c, const char *fn, int type, const fm
         return fmi2Error;
     }
     for (size_t i = 0; i < nvr; i++) {
-        const fmu_var_info *v = find_var(M->desc, vr[i]);
+        const fmu_var_info *v = typed_var(c, fn, type, vr[i]);
         const char *why;
         double x = 0.0;
-        if (v == NULL) {
-            LOG_ERR(c, "%s: unknown value reference %u", fn, vr[i]);
-            return fmi2Error;
-        }
-        if (v->type != type) {
-            LOG_ERR(c, "%s: %s (vr %u) is a %s variable, not %s", fn, v->name, vr[i], type_name(v->type),
-                    type_name(type));
-            return fmi2Error;
-        }
+        if (v == NULL) return fmi2Error;
         if ((why = not_settable(c, v)) != NULL) {
             LOG_ERR(c, "%s: %s %s (state %s)", fn, v->name, why, state_name(c->state));
             return fmi2Error;
@@ -928,6 +925,15 @@ static void snap_restore(fmu_instance *c, const unsigned char *blk) {
     c->tolerance = h.tolerance;
 }
 
+/* snap_valid, with the reason logged as "<fn>: <what> <reason>". */
+static int state_arg_valid(const fmu_instance *c, const char *fn, const char *what, const void *blk, size_t size) {
+    const char *why = "";
+    char msg[MSG_LEN];
+    if (snap_valid(c, blk, size, &why, msg, sizeof msg)) return 1;
+    LOG_ERR(c, "%s: %s %s", fn, what, why);
+    return 0;
+}
+
 #define M_FMUSTATE (M_ANY)
 
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
@@ -936,12 +942,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     REQUIRE_PTR("fmi2GetFMUstate", FMUstate);
     blk = (unsigned char *)(*FMUstate);
     if (blk != NULL) { /* the standard lets the importer pass a state to be overwritten */
-        const char *why;
-        char msg[MSG_LEN];
-        if (!snap_valid(c, blk, snap_size(c->model), &why, msg, sizeof msg)) {
-            LOG_ERR(c, "fmi2GetFMUstate: *FMUstate is not NULL and %s", why);
+        if (!state_arg_valid(c, "fmi2GetFMUstate", "*FMUstate is not NULL and", blk, snap_size(c->model)))
             return fmi2Error;
-        }
     } else {
         blk = (unsigned char *)mem_alloc(&c->cb, snap_size(c->model));
         if (blk == NULL) {
@@ -955,14 +957,9 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
-    const char *why;
-    char msg[MSG_LEN];
     ENTER("fmi2SetFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2SetFMUstate", FMUstate);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
-        LOG_ERR(c, "fmi2SetFMUstate: the state %s", why);
-        return fmi2Error;
-    }
+    if (!state_arg_valid(c, "fmi2SetFMUstate", "the state", FMUstate, snap_size(c->model))) return fmi2Error;
     snap_restore(c, (const unsigned char *)FMUstate);
     return fmi2OK;
 }
@@ -976,30 +973,20 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
-    const char *why;
-    char msg[MSG_LEN];
     ENTER("fmi2SerializedFMUstateSize", M_FMUSTATE);
     REQUIRE_PTR("fmi2SerializedFMUstateSize", FMUstate);
     REQUIRE_PTR("fmi2SerializedFMUstateSize", size);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
-        LOG_ERR(c, "fmi2SerializedFMUstateSize: the state %s", why);
-        return fmi2Error;
-    }
+    if (!state_arg_valid(c, "fmi2SerializedFMUstateSize", "the state", FMUstate, snap_size(c->model))) return fmi2Error;
     *size = snap_size(c->model);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                  size_t size) {
-    const char *why;
-    char msg[MSG_LEN];
     ENTER("fmi2SerializeFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2SerializeFMUstate", FMUstate);
     REQUIRE_PTR("fmi2SerializeFMUstate", serializedState);
-    if (!snap_valid(c, FMUstate, snap_size(c->model), &why, msg, sizeof msg)) {
-        LOG_ERR(c, "fmi2SerializeFMUstate: the state %s", why);
-        return fmi2Error;
-    }
+    if (!state_arg_valid(c, "fmi2SerializeFMUstate", "the state", FMUstate, snap_size(c->model))) return fmi2Error;
     if (size < snap_size(c->model)) {
         LOG_ERR(c, "fmi2SerializeFMUstate: size = %zu, need %zu (fmi2SerializedFMUstateSize)", size,
                 snap_size(c->model));
@@ -1011,16 +998,11 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
-    const char *why;
-    char msg[MSG_LEN];
     void *blk;
     ENTER("fmi2DeSerializeFMUstate", M_FMUSTATE);
     REQUIRE_PTR("fmi2DeSerializeFMUstate", serializedState);
     REQUIRE_PTR("fmi2DeSerializeFMUstate", FMUstate);
-    if (!snap_valid(c, serializedState, size, &why, msg, sizeof msg)) {
-        LOG_ERR(c, "fmi2DeSerializeFMUstate: the bytes %s", why);
-        return fmi2Error;
-    }
+    if (!state_arg_valid(c, "fmi2DeSerializeFMUstate", "the bytes", serializedState, size)) return fmi2Error;
     blk = mem_alloc(&c->cb, snap_size(c->model));
     if (blk == NULL) {
         LOG_ERR(c, "fmi2DeSerializeFMUstate: out of memory");
@@ -1109,6 +1091,12 @@ fmi2Status fmi2CancelStep(fmi2Component comp) {
     return fmi2Error;
 }
 
+/* A status kind the FMU does not provide: fmi2Discard, as the standard asks. */
+static fmi2Status status_unavailable(const fmu_instance *c, const char *fn, fmi2StatusKind s) {
+    log_msg(c, fmi2Discard, LOG_WARNING, "%s: status kind %d is not available", fn, (int)s);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
     ENTER_CS("fmi2GetStatus", M_CS_STATUS);
     REQUIRE_PTR("fmi2GetStatus", value);
@@ -1116,8 +1104,7 @@ fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status 
         *value = fmi2OK;
         return fmi2OK;
     }
-    log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return status_unavailable(c, "fmi2GetStatus", s);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
@@ -1127,15 +1114,13 @@ fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Rea
         *value = c->time;
         return fmi2OK;
     }
-    log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetRealStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return status_unavailable(c, "fmi2GetRealStatus", s);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
     (void)value;
     ENTER_CS("fmi2GetIntegerStatus", M_CS_STATUS);
-    log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetIntegerStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return status_unavailable(c, "fmi2GetIntegerStatus", s);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
@@ -1145,20 +1130,42 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2
         *value = fmi2False;
         return fmi2OK;
     }
-    log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetBooleanStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return status_unavailable(c, "fmi2GetBooleanStatus", s);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
     (void)value;
     ENTER_CS("fmi2GetStringStatus", M_CS_STATUS);
-    log_msg(c, fmi2Discard, LOG_WARNING, "fmi2GetStringStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return status_unavailable(c, "fmi2GetStringStatus", s);
 }
 
 /* ---------------------------------------------------------------------------------------------- */
 /* Model Exchange                                                                                  */
 /* ---------------------------------------------------------------------------------------------- */
+
+/* Checks of an ME array argument `arr` of n entries (the count argument `n_name`, `noun` what the
+ * model has `expected` of): 1 if arr may be used, 0 if n = 0 (nothing to do), -1 (logged) if n is
+ * not the model's count or arr is NULL. */
+static int me_array(const fmu_instance *c, const char *fn, const char *arr_name, const void *arr,
+                    const char *n_name, size_t n, size_t expected, const char *noun) {
+    if (n != expected) {
+        LOG_ERR(c, "%s: %s = %zu, the model has %zu %s", fn, n_name, n, expected, noun);
+        return -1;
+    }
+    if (n == 0) return 0;
+    if (arr == NULL) {
+        LOG_ERR(c, "%s: argument %s must not be NULL", fn, arr_name);
+        return -1;
+    }
+    return 1;
+}
+
+/* In an entry point: return fmi2OK for an empty array, fmi2Error for a bad one. */
+#define ME_ARRAY(fn, arr, n, expected, noun)                                                       \
+    do {                                                                                           \
+        const int ok_ = me_array(c, (fn), #arr, (arr), #n, (n), (expected), (noun));               \
+        if (ok_ <= 0) return ok_ == 0 ? fmi2OK : fmi2Error;                                        \
+    } while (0)
 
 fmi2Status fmi2EnterEventMode(fmi2Component comp) {
     ENTER_ME("fmi2EnterEventMode", ST_EVENT_MODE | ST_CONT_MODE);
@@ -1221,12 +1228,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_
     const fmu_model *M;
     ENTER_ME("fmi2SetContinuousStates", ST_CONT_MODE);
     M = c->model;
-    if (nx != M->desc->n_states) {
-        LOG_ERR(c, "fmi2SetContinuousStates: nx = %zu, the model has %zu states", nx, M->desc->n_states);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR("fmi2SetContinuousStates", x);
+    ME_ARRAY("fmi2SetContinuousStates", x, nx, M->desc->n_states, "states");
     for (size_t i = 0; i < nx; i++) {
         if (!isfinite(x[i])) {
             LOG_ERR(c, "fmi2SetContinuousStates: refusing non-finite value %g for state %zu", x[i], i);
@@ -1243,12 +1245,7 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
     char msg[MSG_LEN] = "";
     ENTER_ME("fmi2GetDerivatives", M_DERIVATIVES);
     M = c->model;
-    if (nx != M->desc->n_states) {
-        LOG_ERR(c, "fmi2GetDerivatives: nx = %zu, the model has %zu states", nx, M->desc->n_states);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR("fmi2GetDerivatives", derivatives);
+    ME_ARRAY("fmi2GetDerivatives", derivatives, nx, M->desc->n_states, "states");
     if (refresh(c, "fmi2GetDerivatives") != 0) return fmi2Error;
     if (M->derivatives(c->mdata, c->time, derivatives, msg, sizeof msg) != 0) {
         LOG_ERR(c, "fmi2GetDerivatives: at t = %.17g: %s", c->time, msg);
@@ -1258,26 +1255,19 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni) {
-    (void)eventIndicators;
     ENTER_ME("fmi2GetEventIndicators", M_ME_STATES);
-    if (ni != c->model->desc->n_event_indicators) {
-        LOG_ERR(c, "fmi2GetEventIndicators: ni = %zu, the model has %zu event indicators", ni,
-                c->model->desc->n_event_indicators);
-        return fmi2Error;
-    }
-    return fmi2OK;
+    ME_ARRAY("fmi2GetEventIndicators", eventIndicators, ni, c->model->desc->n_event_indicators,
+             "event indicators");
+    /* the fmu_model hooks have no event-indicator function: a spec declaring some cannot be served */
+    LOG_ERR(c, "fmi2GetEventIndicators: the layer has no event-indicator hook for %zu indicators", ni);
+    return fmi2Error;
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
     const fmu_model *M;
     ENTER_ME("fmi2GetContinuousStates", M_ME_STATES);
     M = c->model;
-    if (nx != M->desc->n_states) {
-        LOG_ERR(c, "fmi2GetContinuousStates: nx = %zu, the model has %zu states", nx, M->desc->n_states);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR("fmi2GetContinuousStates", x);
+    ME_ARRAY("fmi2GetContinuousStates", x, nx, M->desc->n_states, "states");
     if (refresh(c, "fmi2GetContinuousStates") != 0) return fmi2Error;
     M->get_states(c->mdata, x);
     return fmi2OK;
@@ -1287,13 +1277,7 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nomi
     const fmu_model *M;
     ENTER_ME("fmi2GetNominalsOfContinuousStates", M_NOMINALS);
     M = c->model;
-    if (nx != M->desc->n_states) {
-        LOG_ERR(c, "fmi2GetNominalsOfContinuousStates: nx = %zu, the model has %zu states", nx,
-                M->desc->n_states);
-        return fmi2Error;
-    }
-    if (nx == 0) return fmi2OK;
-    REQUIRE_PTR("fmi2GetNominalsOfContinuousStates", x_nominal);
+    ME_ARRAY("fmi2GetNominalsOfContinuousStates", x_nominal, nx, M->desc->n_states, "states");
     if (M->nominals != NULL) {
         M->nominals(c->mdata, x_nominal);
     } else {
