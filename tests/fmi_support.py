@@ -7,11 +7,15 @@ import ctypes
 import os
 import shutil
 import subprocess
+import sys
+import textwrap
+import threading
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
+import numpy as np
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -188,3 +192,74 @@ def compile_c(src: Path, exe: Path, *flags: str) -> None:
                           *flags], capture_output=True, text=True)
     if res.returncode != 0:
         raise AssertionError(f"compiling {src.name} failed:\n{res.stderr}")
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal to the last bit (a restored state or another instance must replay exactly)."""
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def replay_in_another_process(unzipped: Path, state: bytes, tmp: Path, drive: str, k0: int, k1: int) -> np.ndarray:
+    """A fresh instance in a new Python process, initialized with defaults, restored from the
+    serialized ``state`` and driven by ``drive(inst, k0, k1)`` (``"module:function"``, a module
+    of tests/); its outputs come back. Pointers inside the state bytes would fail here."""
+    module, function = drive.split(":")
+    (tmp / "state.bin").write_bytes(state)
+    script = textwrap.dedent(f"""
+        import sys
+        import numpy as np
+        from pathlib import Path
+        sys.path.insert(0, {str(ROOT / 'tests')!r})
+        from fmi_support import Instance
+        from {module} import {function} as drive
+        inst = Instance(Path({str(unzipped)!r}), name="elsewhere", logging_on=False)
+        inst.init()
+        s = inst.fmu.deSerializeFMUstate(Path({str(tmp / 'state.bin')!r}).read_bytes())
+        inst.fmu.setFMUstate(s)
+        inst.fmu.freeFMUstate(s)
+        np.save({str(tmp / 'out.npy')!r}, drive(inst, {k0}, {k1}))
+        inst.free()
+    """)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return np.load(tmp / "out.npy")
+
+
+def run_in_two_threads(unzipped: Path, init: Callable[[Instance], None],
+                       drive: Callable[[Instance], np.ndarray]) -> list[np.ndarray]:
+    """Two instances, each initialized and then driven in its own thread, the drives started
+    together (ctypes releases the GIL, so the FMU calls really overlap); their outputs."""
+    results: dict[int, np.ndarray] = {}
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(2)
+
+    def work(k: int) -> None:
+        try:
+            i = Instance(unzipped, name=f"thread{k}", logging_on=False)
+            try:
+                init(i)
+                barrier.wait()
+                results[k] = drive(i)
+            finally:
+                i.free()
+        except BaseException as e:  # noqa: BLE001 - reported below
+            barrier.abort()
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    return [results[0], results[1]]
+
+
+def solo_run(unzipped: Path, drive: Callable[[Instance], np.ndarray], **params: float | int) -> np.ndarray:
+    """What one fresh instance, initialized with ``params`` and alone in the process, produces."""
+    i = Instance(unzipped, name="solo", logging_on=False)
+    try:
+        i.init(**params)
+        return drive(i)
+    finally:
+        i.free()

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
 
-from fmi_support import DECLARED_CATEGORIES, ROOT, Instance, LogCapture, expect_error, extract, fmu_path
+from fmi_support import (DECLARED_CATEGORIES, ROOT, Instance, LogCapture, expect_error, extract, fmu_path,
+                         replay_in_another_process, run_in_two_threads, same_bits, solo_run)
 
 sys.path.insert(0, str(ROOT / "fmus"))
 import fmuspec  # noqa: E402
@@ -62,10 +61,6 @@ def drive(inst: Instance, k0: int, k1: int) -> np.ndarray:
         inst.fmu.doStep(k * h, h)
         rows.append(inst.fmu.getReal(vr_out))
     return np.array(rows)
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 # ---- instantiation ----------------------------------------------------------------------------
@@ -196,39 +191,17 @@ def test_fmu_state_and_serialization_continue_bit_identically(inst: Instance, un
     want = drive(inst, SNAP, N_STEPS)
     inst.fmu.setFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    assert _same(drive(inst, SNAP, N_STEPS), want)
+    assert same_bits(drive(inst, SNAP, N_STEPS), want)
     restored = inst.fmu.deSerializeFMUstate(data)
     inst.fmu.setFMUstate(restored)
     inst.fmu.freeFMUstate(restored)
-    assert _same(drive(inst, SNAP, N_STEPS), want)
-    (tmp_path / "state.bin").write_bytes(data)
-    script = textwrap.dedent(f"""
-        import sys
-        import numpy as np
-        from pathlib import Path
-        sys.path.insert(0, {str(ROOT / 'tests')!r})
-        from fmi_support import Instance
-        from test_fmi_conformance import drive
-        inst = Instance(Path({str(unzipped)!r}), name="elsewhere", logging_on=False)
-        inst.init()
-        s = inst.fmu.deSerializeFMUstate(Path({str(tmp_path / 'state.bin')!r}).read_bytes())
-        inst.fmu.setFMUstate(s)
-        inst.fmu.freeFMUstate(s)
-        np.save({str(tmp_path / 'out.npy')!r}, drive(inst, {SNAP}, {N_STEPS}))
-        inst.free()
-    """)
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert _same(np.load(tmp_path / "out.npy"), want)
+    assert same_bits(drive(inst, SNAP, N_STEPS), want)
+    assert same_bits(replay_in_another_process(unzipped, data, tmp_path, "test_fmi_conformance:drive",
+                                               SNAP, N_STEPS), want)
 
 
 def test_reset_restores_start_values_and_time(inst: Instance, unzipped: Path) -> None:
-    fresh = Instance(unzipped, name="fresh", logging_on=False)
-    try:
-        fresh.init()
-        want = drive(fresh, 0, 30)
-    finally:
-        fresh.free()
+    want = solo_run(unzipped, lambda i: drive(i, 0, 30))
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
     for v in inst.md.modelVariables:            # move every tunable/fixed Real parameter a little
@@ -239,16 +212,11 @@ def test_reset_restores_start_values_and_time(inst: Instance, unzipped: Path) ->
     drive(inst, 0, 40)
     inst.fmu.reset()
     inst.init()
-    assert _same(drive(inst, 0, 30), want)
+    assert same_bits(drive(inst, 0, 30), want)
 
 
 def test_two_interleaved_instances_equal_their_solo_runs(unzipped: Path) -> None:
-    solo = Instance(unzipped, name="solo", logging_on=False)
-    try:
-        solo.init()
-        want = drive(solo, 0, 30)
-    finally:
-        solo.free()
+    want = solo_run(unzipped, lambda i: drive(i, 0, 30))
     a = Instance(unzipped, name="a", logging_on=False)
     b = Instance(unzipped, name="b", logging_on=False)
     try:
@@ -259,7 +227,7 @@ def test_two_interleaved_instances_equal_their_solo_runs(unzipped: Path) -> None
         for k in range(30):
             rows.append(drive(a, k, k + 1)[0])
             drive(b, k + 1, k + 2)
-        assert _same(np.array(rows), want)
+        assert same_bits(np.array(rows), want)
     finally:
         a.free()
         b.free()
@@ -310,31 +278,6 @@ def test_extreme_finite_inputs_never_give_non_finite_outputs_with_ok(unzipped: P
 
 
 def test_instances_stepped_from_two_threads_at_once_equal_the_solo_run(unzipped: Path) -> None:
-    import threading
-    solo = Instance(unzipped, name="solo", logging_on=False)
-    try:
-        solo.init()
-        want = drive(solo, 0, N_STEPS)
-    finally:
-        solo.free()
-    results: dict[str, np.ndarray] = {}
-    errors: list[BaseException] = []
-    barrier = threading.Barrier(2)
-
-    def work(name: str) -> None:
-        try:
-            i = Instance(unzipped, name=name, logging_on=False)
-            i.init()
-            barrier.wait()                       # ctypes releases the GIL: the calls overlap
-            results[name] = drive(i, 0, N_STEPS)
-            i.free()
-        except BaseException as e:  # noqa: BLE001 - reported below
-            errors.append(e)
-
-    threads = [threading.Thread(target=work, args=(n,)) for n in ("t1", "t2")]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors, errors
-    assert _same(results["t1"], want) and _same(results["t2"], want)
+    want = solo_run(unzipped, lambda i: drive(i, 0, N_STEPS))
+    for got in run_in_two_threads(unzipped, lambda i: i.init(), lambda i: drive(i, 0, N_STEPS)):
+        assert same_bits(got, want)

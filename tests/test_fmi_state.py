@@ -3,17 +3,15 @@ another process), fmi2Reset restores start values and time, instances do not int
 
 from __future__ import annotations
 
-import math
 import ctypes
-import subprocess
-import sys
-import textwrap
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fmi_support import ROOT, Instance, expect_error, extract, fmu_path
+from fmi_support import (Instance, expect_error, extract, fmu_path, replay_in_another_process, run_in_two_threads,
+                         same_bits, solo_run)
 
 MODEL = "ROVPlant"
 H = 0.01
@@ -56,30 +54,21 @@ def inst(unzipped: Path):
 @pytest.fixture(scope="module")
 def reference(unzipped: Path) -> np.ndarray:
     """Outputs of steps SNAP_STEP..END_STEP of one uninterrupted run."""
-    i = Instance(unzipped, name="ref", logging_on=False)
-    try:
-        i.init(**PARAMS)
-        return run(i, 0, END_STEP)[SNAP_STEP:]
-    finally:
-        i.free()
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and a.tobytes() == b.tobytes()
+    return solo_run(unzipped, lambda i: run(i, 0, END_STEP), **PARAMS)[SNAP_STEP:]
 
 
 def test_get_set_state_continues_bit_identically(inst: Instance, reference: np.ndarray) -> None:
     run(inst, 0, SNAP_STEP)
     state = inst.fmu.getFMUstate()
     first = run(inst, SNAP_STEP, END_STEP)
-    assert _same(first, reference)
+    assert same_bits(first, reference)
     assert inst.get1("fault_active")
     inst.fmu.setFMUstate(state)                        # back to t = 0.3: time and latch restored
     assert not inst.get1("fault_active")
     again = run(inst, SNAP_STEP, END_STEP)
-    assert _same(again, reference)
+    assert same_bits(again, reference)
     inst.fmu.setFMUstate(state)                        # a state can be set more than once
-    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+    assert same_bits(run(inst, SNAP_STEP, END_STEP), reference)
     inst.fmu.freeFMUstate(state)
     assert state.value is None
 
@@ -93,7 +82,7 @@ def test_state_is_a_deep_copy_usable_by_another_instance(unzipped: Path, inst: I
     try:
         other.init()                                   # default parameters: all replaced by the state
         other.fmu.setFMUstate(state)
-        assert _same(run(other, SNAP_STEP, END_STEP), reference)
+        assert same_bits(run(other, SNAP_STEP, END_STEP), reference)
         assert other.get1("p1") == PARAMS["p1"]
     finally:
         inst.fmu.freeFMUstate(state)
@@ -110,33 +99,17 @@ def test_serialized_state_continues_bit_identically(inst: Instance, reference: n
     restored = inst.fmu.deSerializeFMUstate(data)
     inst.fmu.setFMUstate(restored)
     inst.fmu.freeFMUstate(restored)                    # the instance does not depend on the state object
-    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+    assert same_bits(run(inst, SNAP_STEP, END_STEP), reference)
 
 
 def test_serialized_state_restores_in_another_process(inst: Instance, unzipped: Path, tmp_path: Path,
                                                       reference: np.ndarray) -> None:
     run(inst, 0, SNAP_STEP)
     state = inst.fmu.getFMUstate()
-    (tmp_path / "state.bin").write_bytes(inst.fmu.serializeFMUstate(state))
+    data = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    script = textwrap.dedent(f"""
-        import sys
-        import numpy as np
-        sys.path.insert(0, {str(ROOT / 'tests')!r})
-        from pathlib import Path
-        from fmi_support import Instance
-        from test_fmi_state import run
-        inst = Instance(Path({str(unzipped)!r}), name="elsewhere", logging_on=False)
-        inst.init()
-        s = inst.fmu.deSerializeFMUstate(Path({str(tmp_path / 'state.bin')!r}).read_bytes())
-        inst.fmu.setFMUstate(s)
-        inst.fmu.freeFMUstate(s)
-        np.save({str(tmp_path / 'out.npy')!r}, run(inst, {SNAP_STEP}, {END_STEP}))
-        inst.free()
-    """)
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert _same(np.load(tmp_path / "out.npy"), reference)
+    assert same_bits(replay_in_another_process(unzipped, data, tmp_path, "test_fmi_state:run", SNAP_STEP, END_STEP),
+                     reference)
 
 
 def test_foreign_or_damaged_state_bytes_are_refused(unzipped: Path, inst: Instance) -> None:
@@ -171,7 +144,9 @@ def test_set_state_recovers_from_the_error_state(unzipped: Path, reference: np.n
     try:
         a.init(**PARAMS)
         run(a, 0, SNAP_STEP)
-        data = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+        state = a.fmu.getFMUstate()
+        data = a.fmu.serializeFMUstate(state)
+        a.fmu.freeFMUstate(state)
         b.fmu.setupExperiment(startTime=0.0)
         b.fmu.enterInitializationMode()
         b.set(T_max=-1.0)
@@ -180,19 +155,14 @@ def test_set_state_recovers_from_the_error_state(unzipped: Path, reference: np.n
         s = b.fmu.deSerializeFMUstate(data)
         b.fmu.setFMUstate(s)
         b.fmu.freeFMUstate(s)
-        assert _same(run(b, SNAP_STEP, END_STEP), reference)
+        assert same_bits(run(b, SNAP_STEP, END_STEP), reference)
     finally:
         a.free()
         b.free()
 
 
 def test_reset_restores_start_values_and_time(unzipped: Path, inst: Instance) -> None:
-    fresh = Instance(unzipped, name="fresh", logging_on=False)
-    try:
-        fresh.init()
-        want = run(fresh, 0, 50)
-    finally:
-        fresh.free()
+    want = solo_run(unzipped, lambda i: run(i, 0, 50))
     run(inst, 0, 80)                                    # perturbed parameters, fault, t = 0.8
     inst.fmu.reset()
     inst.fmu.setupExperiment(startTime=0.0)
@@ -204,20 +174,12 @@ def test_reset_restores_start_values_and_time(unzipped: Path, inst: Instance) ->
     inst.fmu.exitInitializationMode()
     assert inst.get(*OUT) == [0.0] * len(OUT)
     assert inst.fmu.getRealStatus(2) == 0.0             # fmi2LastSuccessfulTime: time is back to 0
-    assert _same(run(inst, 0, 50), want)
+    assert same_bits(run(inst, 0, 50), want)
 
 
 def test_two_instances_in_one_process_do_not_interact(unzipped: Path) -> None:
-    def solo(params: dict) -> np.ndarray:
-        i = Instance(unzipped, name="solo", logging_on=False)
-        try:
-            i.init(**params)
-            return run(i, 0, 60)
-        finally:
-            i.free()
-
     other = dict(fault_thruster=1, fault_type=1, fault_time=0.2, fault_value=0.0, x0=1.0, phi0=0.3)
-    want_a, want_b = solo(PARAMS), solo(other)
+    want_a, want_b = (solo_run(unzipped, lambda i: run(i, 0, 60), **p) for p in (PARAMS, other))
     a = Instance(unzipped, name="a", logging_on=False)
     b = Instance(unzipped, name="b", logging_on=False)
     try:
@@ -227,8 +189,8 @@ def test_two_instances_in_one_process_do_not_interact(unzipped: Path) -> None:
         for k in range(60):                             # interleaved, every step
             rows_a.append(run(a, k, k + 1)[0])
             rows_b.append(run(b, k, k + 1)[0])
-        assert _same(np.array(rows_a), want_a)
-        assert _same(np.array(rows_b), want_b)
+        assert same_bits(np.array(rows_a), want_a)
+        assert same_bits(np.array(rows_b), want_b)
     finally:
         a.free()
         b.free()
@@ -276,33 +238,13 @@ def test_get_state_into_an_existing_state_overwrites_it(inst: Instance, referenc
     assert state.value == address                      # same object, new content
     run(inst, SNAP_STEP, END_STEP)
     inst.fmu.setFMUstate(state)
-    assert _same(run(inst, SNAP_STEP, END_STEP), reference)
+    assert same_bits(run(inst, SNAP_STEP, END_STEP), reference)
     inst.fmu.freeFMUstate(state)
 
 
 def test_instances_stepped_from_two_threads_at_once_equal_solo_runs(unzipped: Path, reference: np.ndarray) -> None:
-    import threading
-    results: dict[str, np.ndarray] = {}
-    errors: list[BaseException] = []
-    barrier = threading.Barrier(2)
-
-    def work(name: str) -> None:
-        try:
-            i = Instance(unzipped, name=name, logging_on=False)
-            i.init(**PARAMS)
-            barrier.wait()                             # ctypes drops the GIL: the steps really overlap
-            results[name] = run(i, 0, END_STEP)[SNAP_STEP:]
-            i.free()
-        except BaseException as e:  # noqa: BLE001 - reported below
-            errors.append(e)
-
-    threads = [threading.Thread(target=work, args=(n,)) for n in ("t1", "t2")]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors, errors
-    assert _same(results["t1"], reference) and _same(results["t2"], reference)
+    for got in run_in_two_threads(unzipped, lambda i: i.init(**PARAMS), lambda i: run(i, 0, END_STEP)[SNAP_STEP:]):
+        assert same_bits(got, reference)
 
 
 def test_tampered_state_bytes_are_refused_before_use(inst: Instance) -> None:
