@@ -14,27 +14,11 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "check.h"
+
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
-
-static int n_checks = 0;
-static int n_failed = 0;
-
-#define CHECK(cond, ...)                                                                           \
-    do {                                                                                           \
-        ++n_checks;                                                                                \
-        if (!(cond)) {                                                                             \
-            ++n_failed;                                                                            \
-            printf("FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond);                                 \
-            printf(__VA_ARGS__);                                                                   \
-            printf("\n");                                                                          \
-        }                                                                                          \
-    } while (0)
-
-#define CHECK_CLOSE(a, b, tol, what)                                                               \
-    CHECK(fabs((a) - (b)) <= (tol), "%s: %.17g vs %.17g (|diff| %.3g > %.3g)", what, (double)(a), \
-          (double)(b), fabs((double)(a) - (double)(b)), (double)(tol))
 
 static const double SQ = 0.70710678118654752440; /* cos(pi/4) = sin(pi/4) */
 
@@ -552,6 +536,5 @@ int main(int argc, char **argv)
     test_setpoint_move_disarms();
     test_yaw_wrap();
     test_huge_inputs();
-    printf("%d checks, %d failed\n", n_checks, n_failed);
-    return n_failed == 0 ? 0 : 1;
+    return check_summary();
 }

@@ -11,27 +11,11 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "check.h"
+
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
-
-static int n_checks = 0;
-static int n_failed = 0;
-
-#define CHECK(cond, ...)                                                         \
-    do {                                                                         \
-        ++n_checks;                                                              \
-        if (!(cond)) {                                                           \
-            ++n_failed;                                                          \
-            printf("FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond);               \
-            printf(__VA_ARGS__);                                                 \
-            printf("\n");                                                        \
-        }                                                                        \
-    } while (0)
-
-#define CHECK_CLOSE(a, b, tol, what)                                                      \
-    CHECK(fabs((a) - (b)) <= (tol), "%s: %.17g vs %.17g (|diff| %.3g > %.3g)", what, (double)(a), \
-          (double)(b), fabs((double)(a) - (double)(b)), (double)(tol))
 
 static double max_abs_diff(const double *a, const double *b, int n)
 {
@@ -682,6 +666,5 @@ int main(void)
     test_non_finite();
     test_substep_cap();
     test_h_max_lower_bound();
-    printf("%d checks, %d failed\n", n_checks, n_failed);
-    return n_failed == 0 ? 0 : 1;
+    return check_summary();
 }
