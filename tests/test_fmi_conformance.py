@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
 
-from fmi_support import (DECLARED_CATEGORIES, ROOT, Instance, LogCapture, expect_error, extract, fmu_path,
+from fmi_support import (DECLARED_CATEGORIES, FMI_ERROR, ROOT, Instance, LogCapture, expect_error, extract, fmu_path,
                          replay_in_another_process, run_in_two_threads, same_bits, solo_run)
 
 sys.path.insert(0, str(ROOT / "fmus"))
@@ -240,8 +241,9 @@ def test_logging_uses_declared_categories_and_honours_logging_off(unzipped: Path
         for i in (on, off):
             i.init()
             drive(i, 0, 5)
-            with pytest.raises(Exception):
+            with pytest.raises(FMICallException) as e:     # not expect_error: it clears the log
                 i.fmu.doStep(1e6, step_size(i))
+            assert e.value.status == FMI_ERROR
         assert on.log.records and {r.category for r in on.log.records} <= DECLARED_CATEGORIES
         assert {r.instance for r in on.log.records} == {"on"}
         assert off.log.records and all(r.status >= 3 for r in off.log.records)
@@ -254,7 +256,6 @@ def test_logging_uses_declared_categories_and_honours_logging_off(unzipped: Path
 def test_extreme_finite_inputs_never_give_non_finite_outputs_with_ok(unzipped: Path, extreme: float) -> None:
     """Hardening finding H3: DBL_MAX in an input gave NaN outputs with fmi2OK.  Either the outputs
     are finite, or the call that would expose them fails with fmi2Error and names the output."""
-    from fmpy.fmi1 import FMICallException
     md = read_model_description(str(unzipped))
     outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
     for v in [w for w in md.modelVariables if w.causality == "input" and w.type == "Real"]:

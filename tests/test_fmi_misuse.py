@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation, fmi2ModelExchange
 
 from fmi_support import (DECLARED_CATEGORIES, FMI_ERROR, Instance, LogCapture, expect_error, expect_raw_error,
@@ -120,8 +121,9 @@ def test_logger_gets_environment_instance_name_and_declared_categories_only(runn
     running.set(T1=100.0)
     for k in range(10):
         running.fmu.doStep(k * H, H)
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException) as e:         # not expect_error: it clears the log
         running.fmu.doStep(0.5, H)
+    assert e.value.status == FMI_ERROR
     assert running.log.records
     assert {r.category for r in running.log.records} <= DECLARED_CATEGORIES
     assert {r.instance for r in running.log.records} == {"plant"}
@@ -303,8 +305,7 @@ def test_free_without_terminate_and_after_error(unzipped: Path) -> None:
     b.fmu.setupExperiment(startTime=0.0)
     b.fmu.enterInitializationMode()
     b.set(p1=-1.0)
-    with pytest.raises(Exception):
-        b.fmu.exitInitializationMode()
+    expect_error(b.log, b.fmu.exitInitializationMode, contains="p1")
     b.free()                                   # in the Error state
 
 
@@ -354,9 +355,9 @@ def test_functions_not_offered_say_so(running: Instance) -> None:
                  (ctypes.c_double * 1)(), contains="maxOutputDerivativeOrder")
     s = (ctypes.c_char_p * 1)(b"x")
     expect_error(log, f.fmi2SetString, f.component, vr, 1, s, contains="is a Real variable, not String")
-    with pytest.raises(Exception) as e:
+    with pytest.raises(FMICallException) as e:
         f.getIntegerStatus(0)
-    assert getattr(e.value, "status", None) == 2  # fmi2Discard, as the standard allows
+    assert e.value.status == 2  # fmi2Discard, as the standard allows
 
 
 def test_model_exchange_misuse(unzipped: Path) -> None:
