@@ -73,23 +73,26 @@ def test_model_structure_dependencies_are_explicit(fmu: Path) -> None:
     assert inputs and all(v.get("initial") is None and v[0].get("start") == "0.0" for v in inputs)
 
 
-@pytest.mark.parametrize("patch, complaint", [
+@pytest.mark.parametrize("patch, complaint, reason", [
     ('name = "T1"\ntype = "Real"\ncausality = "input"\nvariability = "continuous"\n',
-     'name = "T1"\ntype = "Real"\ncausality = "input"\nvariability = "continuous"\ninitial = "exact"\n'),
+     'name = "T1"\ntype = "Real"\ncausality = "input"\nvariability = "continuous"\ninitial = "exact"\n',
+     r"\(T1\): initial=exact not allowed"),
     ('name = "x"\ntype = "Real"\ncausality = "output"\nvariability = "continuous"\ninitial = "calculated"\n',
-     'name = "x"\ntype = "Real"\ncausality = "output"\nvariability = "continuous"\ninitial = "calculated"\nstart = 0.0\n'),
+     'name = "x"\ntype = "Real"\ncausality = "output"\nvariability = "continuous"\ninitial = "calculated"\nstart = 0.0\n',
+     r"\(x\): initial=calculated must not have a start value"),
     ('name = "fault_active"\ntype = "Boolean"\ncausality = "output"\nvariability = "discrete"\n',
-     'name = "fault_active"\ntype = "Boolean"\ncausality = "output"\nvariability = "continuous"\n'),
-    ('depends = ["T1"]', 'depends = ["p1"]'),
-    ('name = "T2"\n', 'name = "T1"\n'),
+     'name = "fault_active"\ntype = "Boolean"\ncausality = "output"\nvariability = "continuous"\n',
+     r"\(fault_active\): only Real variables can be continuous"),
+    ('depends = ["T1"]', 'depends = ["p1"]', "depends on 'p1', which is neither an input nor a state"),
+    ('name = "T2"\n', 'name = "T1"\n', r"\(T1\): duplicate name"),
 ])
-def test_spec_errors_are_refused(tmp_path: Path, patch: str, complaint: str) -> None:
+def test_spec_errors_are_refused(tmp_path: Path, patch: str, complaint: str, reason: str) -> None:
     text = SPEC.read_text()
     assert patch in text
     d = tmp_path / MODEL
     d.mkdir()
     (d / "variables.toml").write_text(text.replace(patch, complaint, 1))
-    with pytest.raises(fmuspec.SpecError):
+    with pytest.raises(fmuspec.SpecError, match=reason):   # refused for this reason, not another
         fmuspec.load_spec(d / "variables.toml")
 
 
