@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
+import urllib.parse
+import urllib.request
 import xml.etree.ElementTree as ET
 import zipfile
 from contextlib import contextmanager
@@ -196,6 +198,14 @@ def _parameters(binding: ET.Element, base: Path, source: str) -> dict[str, float
     return out
 
 
+def _source_path(src: str, base: Path) -> Path:
+    """A component's ``source``: a path relative to the archive root, taken as written (as fmpy
+    does), or a ``file:`` URI (``file:/…``, ``file:///…``, ``file://localhost/…``), percent-decoded once."""
+    if src.startswith("file:"):
+        return Path(urllib.request.url2pathname(urllib.parse.urlparse(src).path))
+    return base / src
+
+
 def read_ssd(ssd_path: Path, base: Path) -> SystemSpec:
     """Parse an extracted SSD (``base`` is the archive root that ``source`` paths are relative to)."""
     source = str(ssd_path)
@@ -213,7 +223,7 @@ def read_ssd(ssd_path: Path, base: Path) -> SystemSpec:
         name, src = el.get("name"), el.get("source")
         if not name or not src:
             raise SystemDescriptionError(f"{source}: a component lacks name or source")
-        fmu = (base / src) if not src.startswith("file:") else Path(src[5:])
+        fmu = _source_path(src, base)
         if not fmu.is_file():
             raise SystemDescriptionError(f"{source}: component {name}: {src} is not in the archive")
         params: dict[str, float | int | bool] = {}

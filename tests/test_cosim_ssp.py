@@ -102,3 +102,16 @@ def test_archive_problems_are_named(tmp_path: Path) -> None:
     _rewrite_ssd(good, missing, 'source="resources/ROVPlant.fmu"', 'source="resources/Other.fmu"')
     with pytest.raises(SystemDescriptionError, match="resources/Other.fmu is not in the archive"):
         read_ssp(missing)
+
+
+def test_component_source_as_a_file_uri(tmp_path: Path) -> None:
+    good = pack_rov_ssp(PLANT, CTRL, tmp_path / "good.ssp", load_scenario())
+    where = tmp_path / "my fmus"
+    where.mkdir()
+    plant = where / "ROVPlant.fmu"
+    plant.write_bytes(PLANT.read_bytes())
+    for uri in (plant.as_uri(), "file://localhost" + plant.as_uri()[len("file://"):]):
+        assert "%20" in uri
+        out = tmp_path / "uri.ssp"
+        _rewrite_ssd(good, out, 'source="resources/ROVPlant.fmu"', f'source="{uri}"')
+        assert read_ssp(out).component("plant").source == plant, uri
