@@ -45,6 +45,10 @@ class Component(ABC):
     @abstractmethod
     def exit_initialization(self) -> None: ...
 
+    def start_value(self, name: str) -> float | int | bool | None:
+        """The variable's start value, None if it has none (or the component does not say)."""
+        return None
+
     @abstractmethod
     def set_value(self, name: str, value: float | int | bool) -> None: ...
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .component import Component
-from .errors import ScenarioError
+from .errors import ScenarioError, SystemDescriptionError
 from .fmu import FMUComponent
 from .master import Master, RunResult
 from .results import summarize, write_csv, write_summary
@@ -69,7 +69,13 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
         step = scenario.step or c.default_step or DEFAULT_STEP
         scenario = scenario.with_overrides(step=step)
-        nominal = {k: float(p.start_value(k)) for k in scenario.perturbed}  # type: ignore[arg-type]
+        nominal: dict[str, float] = {}
+        for k in scenario.perturbed:
+            v = p.start_value(k)
+            if v is None:
+                raise SystemDescriptionError(f"{p.name}: no start value for {k}, the nominal value the "
+                                             f"scenario's perturbation applies to")
+            nominal[k] = float(v)
         params = scenario.parameters(nominal)
         master = Master([c, p], ROV_CONNECTIONS, exchange=scenario.exchange,  # type: ignore[arg-type]
                         order=[CONTROLLER, PLANT], record=record, backend=backend)

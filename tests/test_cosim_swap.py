@@ -67,3 +67,15 @@ def test_controller_fmu_with_python_plant_meets_paper_figures() -> None:
     assert r["controller.t_isolate"][-1] >= t_det
     s = summarize(r, sc.with_overrides(step=r.step_size))
     assert all(v is True for v in s["checks"].values()), s["checks"]
+
+
+@pytest.mark.skipif(not CTRL.is_file(), reason="build/ROVController.fmu not built")
+def test_a_plant_without_nominal_values_is_refused_by_name() -> None:
+    from cosim.errors import SystemDescriptionError
+
+    class Unknowing(PythonPlant):
+        def start_value(self, name: str) -> None:
+            return None
+
+    with pytest.raises(SystemDescriptionError, match="plant: no start value for p1"):
+        simulate(load_scenario(), controller=CTRL, plant_factory=Unknowing)
