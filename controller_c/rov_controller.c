@@ -82,49 +82,55 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->reserved = 0;
 }
 
+/* How a row of the parameter table is checked; rows are checked rule by rule in this order, so
+ * a parameter listed under two rules (p1: finite, then > 0) reports the first it breaks. */
+enum param_rule { PAR_FINITE, PAR_POSITIVE, PAR_NONNEG, PAR_N_RULES };
+
 int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
 {
-    struct named {
+    static const char *const what[PAR_N_RULES] = {"is not finite", "must be finite and > 0",
+                                                  "must be finite and >= 0"};
+    const struct {
         const char *name;
         double value;
-    };
-    const struct named finite[] = {
-        {"p1", par->p1}, {"p2", par->p2}, {"p3", par->p3}, {"p4", par->p4}, {"p5", par->p5},
-        {"p6", par->p6}, {"p7", par->p7}, {"p8", par->p8}, {"p9", par->p9}, {"Vcx", par->Vcx},
-        {"Vcy", par->Vcy}, {"d_a", par->d_a}, {"T_max", par->T_max},
-        {"T_redundant", par->T_redundant}};
-    const struct named positive[] = {
-        {"p1", par->p1}, {"p6", par->p6}, {"d_a", par->d_a}, {"T_max", par->T_max},
-        {"lambda1", par->lambda[0]}, {"lambda2", par->lambda[1]}, {"lambda3", par->lambda[2]},
-        {"obs_omega", par->obs_omega}, {"h_obs_max", par->h_obs_max},
-        {"h_comm_max", par->h_comm_max},
-        {"s_threshold1", par->s_threshold[0]}, {"s_threshold2", par->s_threshold[1]},
-        {"s_threshold3", par->s_threshold[2]}, {"iso_window_min", par->iso_window_min}};
-    const struct named nonneg[] = {
-        {"rho1", par->rho[0]}, {"rho2", par->rho[1]}, {"rho3", par->rho[2]},
-        {"width1", par->width[0]}, {"width2", par->width[1]}, {"width3", par->width[2]},
-        {"rho_obs1", par->rho_obs[0]}, {"rho_obs2", par->rho_obs[1]},
-        {"rho_obs3", par->rho_obs[2]}, {"t_arm", par->t_arm},
-        {"iso_window_max", par->iso_window_max},
-        {"iso_confidence_min", par->iso_confidence_min}};
+        enum param_rule rule;
+    } table[] = {
+        {"p1", par->p1, PAR_FINITE}, {"p2", par->p2, PAR_FINITE}, {"p3", par->p3, PAR_FINITE},
+        {"p4", par->p4, PAR_FINITE}, {"p5", par->p5, PAR_FINITE}, {"p6", par->p6, PAR_FINITE},
+        {"p7", par->p7, PAR_FINITE}, {"p8", par->p8, PAR_FINITE}, {"p9", par->p9, PAR_FINITE},
+        {"Vcx", par->Vcx, PAR_FINITE}, {"Vcy", par->Vcy, PAR_FINITE},
+        {"d_a", par->d_a, PAR_FINITE}, {"T_max", par->T_max, PAR_FINITE},
+        {"T_redundant", par->T_redundant, PAR_FINITE},
+        /* p1, p6, d_a divide eq. (7) and the allocation; the rest are gains, steps, windows */
+        {"p1", par->p1, PAR_POSITIVE}, {"p6", par->p6, PAR_POSITIVE},
+        {"d_a", par->d_a, PAR_POSITIVE}, {"T_max", par->T_max, PAR_POSITIVE},
+        {"lambda1", par->lambda[0], PAR_POSITIVE}, {"lambda2", par->lambda[1], PAR_POSITIVE},
+        {"lambda3", par->lambda[2], PAR_POSITIVE}, {"obs_omega", par->obs_omega, PAR_POSITIVE},
+        {"h_obs_max", par->h_obs_max, PAR_POSITIVE}, {"h_comm_max", par->h_comm_max, PAR_POSITIVE},
+        {"s_threshold1", par->s_threshold[0], PAR_POSITIVE},
+        {"s_threshold2", par->s_threshold[1], PAR_POSITIVE},
+        {"s_threshold3", par->s_threshold[2], PAR_POSITIVE},
+        {"iso_window_min", par->iso_window_min, PAR_POSITIVE},
+        {"rho1", par->rho[0], PAR_NONNEG}, {"rho2", par->rho[1], PAR_NONNEG},
+        {"rho3", par->rho[2], PAR_NONNEG}, {"width1", par->width[0], PAR_NONNEG},
+        {"width2", par->width[1], PAR_NONNEG}, {"width3", par->width[2], PAR_NONNEG},
+        {"rho_obs1", par->rho_obs[0], PAR_NONNEG}, {"rho_obs2", par->rho_obs[1], PAR_NONNEG},
+        {"rho_obs3", par->rho_obs[2], PAR_NONNEG}, {"t_arm", par->t_arm, PAR_NONNEG},
+        {"iso_window_max", par->iso_window_max, PAR_NONNEG},
+        {"iso_confidence_min", par->iso_confidence_min, PAR_NONNEG}};
     size_t i;
+    int rule;
 
-    for (i = 0; i < sizeof finite / sizeof finite[0]; ++i)
-        if (!isfinite(finite[i].value)) {
-            snprintf(msg, msg_len, "%s = %g is not finite", finite[i].name, finite[i].value);
-            return -1;
-        }
-    for (i = 0; i < sizeof positive / sizeof positive[0]; ++i)
-        if (!(isfinite(positive[i].value) && positive[i].value > 0.0)) {
-            snprintf(msg, msg_len, "%s = %g must be finite and > 0", positive[i].name,
-                     positive[i].value);
-            return -1;
-        }
-    for (i = 0; i < sizeof nonneg / sizeof nonneg[0]; ++i)
-        if (!(isfinite(nonneg[i].value) && nonneg[i].value >= 0.0)) {
-            snprintf(msg, msg_len, "%s = %g must be finite and >= 0", nonneg[i].name,
-                     nonneg[i].value);
-            return -1;
+    for (rule = 0; rule < PAR_N_RULES; ++rule)
+        for (i = 0; i < sizeof table / sizeof table[0]; ++i) {
+            const double v = table[i].value;
+            const int ok = rule == PAR_FINITE     ? isfinite(v)
+                           : rule == PAR_POSITIVE ? isfinite(v) && v > 0.0
+                                                  : isfinite(v) && v >= 0.0;
+            if ((int)table[i].rule == rule && !ok) {
+                snprintf(msg, msg_len, "%s = %g %s", table[i].name, v, what[rule]);
+                return -1;
+            }
         }
     if (par->iso_window_max < par->iso_window_min) {
         snprintf(msg, msg_len, "iso_window_max = %g must be >= iso_window_min = %g",
@@ -170,11 +176,8 @@ static int is_flag(int v)
 
 int rov_ctrl_check_state(const rov_ctrl *c, char *msg, size_t msg_len)
 {
-    char dummy[1];
-    if (msg == NULL || msg_len == 0) {
-        msg = dummy;
-        msg_len = sizeof dummy;
-    }
+    if (msg == NULL)
+        msg_len = 0; /* snprintf(NULL, 0, ...) is defined: the reason is then just not kept */
     if (rov_ctrl_check_params(&c->par, msg, msg_len) != 0)
         return -1;
     if (!rov_ctrl_finite(c)) {
@@ -605,13 +608,11 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
     int culprit[6];
     int i, n_culprits = 0, n_named = 0;
     size_t len;
-    char dummy[1];
 
-    if (msg == NULL || msg_len == 0) {
-        msg = dummy;
-        msg_len = sizeof dummy;
-    }
-    msg[0] = '\0';
+    if (msg == NULL)
+        msg_len = 0; /* as in rov_ctrl_check_state */
+    if (msg_len > 0)
+        msg[0] = '\0';
     rov_ctrl_init(c, par, t0, zp0, zd);
     if (rov_ctrl_finite(c))
         return 0;
@@ -640,7 +641,7 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
     for (i = 0; i < 6; ++i) {
         if (!culprit[i])
             continue;
-        len = strlen(msg);
+        len = msg_len > 0 ? strlen(msg) : 0;
         if (len + 1 < msg_len)
             snprintf(msg + len, msg_len - len, "%s %s%s = %g %s", n_named == 0 ? "" : ",",
                      n_named == 0 ? (n_culprits == 1 ? "input " : "inputs ") : "", name[i], v[i],

@@ -75,42 +75,38 @@ static int fault_configured(const rov_plant_params *par)
 
 int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_len)
 {
-    struct named {
+    /* every row must be finite; those marked positive also > 0 (checked after all are finite):
+     * p1, p6 divide eq. (1); T_max <= 0 would make saturation meaningless; h_max sets n. */
+    const struct {
         const char *name;
         double value;
-    };
-    const struct named all[] = {
-        {"p1", par->p1},       {"p2", par->p2},         {"p3", par->p3},
-        {"p4", par->p4},       {"p5", par->p5},         {"p6", par->p6},
-        {"p7", par->p7},       {"p8", par->p8},         {"p9", par->p9},
-        {"Vcx", par->Vcx},     {"Vcy", par->Vcy},       {"d_a", par->d_a},
-        {"T_max", par->T_max}, {"x0", par->z0[0]},      {"y0", par->z0[1]},
-        {"phi0", par->z0[2]},  {"x_dot0", par->z0[3]},  {"y_dot0", par->z0[4]},
-        {"phi_dot0", par->z0[5]}, {"fault_time", par->fault_time},
-        {"fault_value", par->fault_value}, {"fault_tau", par->fault_tau},
-        {"h_max", par->h_max},
-    };
-    /* p1, p6 divide eq. (1); T_max <= 0 would make saturation meaningless; h_max sets n. */
-    const struct named positive[] = {
-        {"p1", par->p1}, {"p6", par->p6}, {"T_max", par->T_max}, {"h_max", par->h_max},
+        int positive;
+    } table[] = {
+        {"p1", par->p1, 1},       {"p2", par->p2, 0},         {"p3", par->p3, 0},
+        {"p4", par->p4, 0},       {"p5", par->p5, 0},         {"p6", par->p6, 1},
+        {"p7", par->p7, 0},       {"p8", par->p8, 0},         {"p9", par->p9, 0},
+        {"Vcx", par->Vcx, 0},     {"Vcy", par->Vcy, 0},       {"d_a", par->d_a, 0},
+        {"T_max", par->T_max, 1}, {"x0", par->z0[0], 0},      {"y0", par->z0[1], 0},
+        {"phi0", par->z0[2], 0},  {"x_dot0", par->z0[3], 0},  {"y_dot0", par->z0[4], 0},
+        {"phi_dot0", par->z0[5], 0}, {"fault_time", par->fault_time, 0},
+        {"fault_value", par->fault_value, 0}, {"fault_tau", par->fault_tau, 0},
+        {"h_max", par->h_max, 1},
     };
     size_t i;
-    char dummy[1];
 
-    if (msg == NULL || msg_len == 0) {
-        msg = dummy;
-        msg_len = sizeof dummy;
-    }
-    msg[0] = '\0';
-    for (i = 0; i < sizeof all / sizeof all[0]; ++i) {
-        if (!isfinite(all[i].value)) {
-            snprintf(msg, msg_len, "%s = %g must be finite", all[i].name, all[i].value);
+    if (msg == NULL)
+        msg_len = 0; /* snprintf(NULL, 0, ...) is defined: the reason is then just not kept */
+    if (msg_len > 0)
+        msg[0] = '\0';
+    for (i = 0; i < sizeof table / sizeof table[0]; ++i) {
+        if (!isfinite(table[i].value)) {
+            snprintf(msg, msg_len, "%s = %g must be finite", table[i].name, table[i].value);
             return -1;
         }
     }
-    for (i = 0; i < sizeof positive / sizeof positive[0]; ++i) {
-        if (!(positive[i].value > 0.0)) {
-            snprintf(msg, msg_len, "%s = %.15g must be > 0", positive[i].name, positive[i].value);
+    for (i = 0; i < sizeof table / sizeof table[0]; ++i) {
+        if (table[i].positive && !(table[i].value > 0.0)) {
+            snprintf(msg, msg_len, "%s = %.15g must be > 0", table[i].name, table[i].value);
             return -1;
         }
     }
@@ -320,12 +316,10 @@ double rov_plant_substeps(const rov_plant *m, double h)
 int rov_plant_check_step(const rov_plant *m, double h, char *msg, size_t msg_len)
 {
     double n;
-    char dummy[1];
-    if (msg == NULL || msg_len == 0) {
-        msg = dummy;
-        msg_len = sizeof dummy;
-    }
-    msg[0] = '\0';
+    if (msg == NULL)
+        msg_len = 0; /* as in rov_plant_check_params */
+    if (msg_len > 0)
+        msg[0] = '\0';
     if (!(h > 0.0) || !isfinite(h))
         return 0; /* not a sub-step question: rov_plant_step does its own check of h */
     n = rov_plant_substeps(m, h);

@@ -214,6 +214,7 @@ static void test_check_state(void)
     bad.xi_pred[1] = NAN;
     CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "finite"),
           "NaN prediction: %s", msg);
+    CHECK(rov_ctrl_check_state(&bad, NULL, 0) != 0, "NaN prediction with no message buffer");
 }
 
 static void test_thrust_map(void)
