@@ -184,6 +184,13 @@ class FMUComponent(Component):
             self._state = {2: "discarded", 3: "failed", 4: "fatal"}.get(status, "failed")
         return err
 
+    def _refuse_if_unusable(self, function: str, diagnostic: bool = False) -> None:
+        """Stop a call the instance's state forbids before it reaches the FMU: nothing after
+        fmi2Fatal or after close (the handle is gone), only getters after fmi2Error/fmi2Discard."""
+        if self._state in ("freed", "fatal") or (self._state in ("failed", "discarded") and not diagnostic):
+            what = "closed" if self._state == "freed" else f"{self._state} earlier ({self.failure})"
+            raise FMUError(self.name, function, time=self.time, detail=f"not called: the instance is {what}")
+
     def _check(self, function: str, status: int) -> None:
         if status > 1:
             raise self.fail(function, status)
@@ -191,8 +198,8 @@ class FMUComponent(Component):
     def setup(self, start_time: float, stop_time: float | None, parameters: dict[str, float | int | bool],
               tolerance: float | None = None) -> None:
         """fmi2SetupExperiment, set parameters/start values, enter initialization mode."""
-        s = self._slave
-        assert s is not None and self._state == "instantiated", f"{self.name}: setup in state {self._state}"
+        if self._state != "instantiated":
+            raise FMUError(self.name, "setup", detail=f"called in state {self._state}, not right after fmi2Instantiate")
         self.time = start_time
         self._check("fmi2SetupExperiment", self._raw_setup(start_time, stop_time, tolerance))
         for name, value in parameters.items():
@@ -209,6 +216,7 @@ class FMUComponent(Component):
         return self._slave._functions[fname](self._c)
 
     def exit_initialization(self) -> None:
+        self._refuse_if_unusable("fmi2ExitInitializationMode")
         self._check("fmi2ExitInitializationMode", self._raw("fmi2ExitInitializationMode"))
         self._state = "initialized"
 
@@ -271,6 +279,7 @@ class FMUComponent(Component):
 
     def set_value(self, name: str, value: float | int | bool) -> None:
         v = self.variable(name)
+        self._refuse_if_unusable(f"fmi2Set{v.kind}({name})")
         vr = (c_uint * 1)(v.vr)
         if v.kind == "Real":
             buf: ctypes.Array = (c_double * 1)(float(value))
@@ -288,6 +297,7 @@ class FMUComponent(Component):
 
     def get_value(self, name: str) -> float | int | bool:
         v = self.variable(name)
+        self._refuse_if_unusable(f"fmi2Get{v.kind}({name})", diagnostic=True)
         vr = (c_uint * 1)(v.vr)
         if v.kind == "Real":
             buf: ctypes.Array = (c_double * 1)()

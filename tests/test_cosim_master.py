@@ -191,7 +191,8 @@ def test_interrupt_keeps_partial_results() -> None:
     assert "interrupted" in r.stop_message()
 
 
-def test_failed_fmu_is_not_called_again_but_freed() -> None:
+def test_failed_fmu_is_not_called_again_but_freed(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.DEBUG, logger="cosim.fmu")
     plant = FMUComponent(PLANT_FMU, "plant")
     try:
         plant.setup(0.0, 1.0, {})
@@ -199,10 +200,17 @@ def test_failed_fmu_is_not_called_again_but_freed() -> None:
         with pytest.raises(FMUError) as ei:
             plant.set_value("T1", math.inf)
         assert plant.failure is ei.value and "fmi2SetReal" in str(ei.value)
+        caplog.clear()
+        with pytest.raises(FMUError, match="not called: the instance is failed earlier"):
+            plant.set_value("T1", 1.0)
+        assert caplog.records == []         # refused here: the FMU never saw the call
+        assert plant.get_value("x") == 0.0  # getters stay allowed after fmi2Error (diagnostics)
     finally:
         plant.close()
     assert plant.handle is None
     plant.close()  # idempotent
+    with pytest.raises(FMUError, match="not called: the instance is closed"):
+        plant.get_value("x")                # the handle is gone: never handed to the FMU
 
 
 def test_bad_connections_are_rejected() -> None:
