@@ -9,6 +9,7 @@
 #include "ROVController_vars.h"
 #include "fmu_config.h"
 #include "fmu_layer.h"
+#include "rov_glue.h"
 #include "rov_controller.h"
 
 /* The model block: plain data only (FMU states are byte copies of it). */
@@ -20,19 +21,7 @@ typedef struct {
 
 static void params_of(const ROVController_vars *v, rov_ctrl_params *par) {
     rov_ctrl_default_params(par);
-    par->p1 = v->p1;
-    par->p2 = v->p2;
-    par->p3 = v->p3;
-    par->p4 = v->p4;
-    par->p5 = v->p5;
-    par->p6 = v->p6;
-    par->p7 = v->p7;
-    par->p8 = v->p8;
-    par->p9 = v->p9;
-    par->Vcx = v->Vcx;
-    par->Vcy = v->Vcy;
-    par->d_a = v->d_a;
-    par->T_max = v->T_max;
+    ROV_GLUE_COPY_MODEL_PARAMS(par, v);
     par->lambda[0] = v->lambda1;
     par->lambda[1] = v->lambda2;
     par->lambda[2] = v->lambda3;

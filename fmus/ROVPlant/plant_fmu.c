@@ -9,23 +9,12 @@
 #include "ROVPlant_vars.h"
 #include "fmu_config.h"
 #include "fmu_layer.h"
+#include "rov_glue.h"
 #include "rov_plant.h"
 
 static void params_of(const ROVPlant_vars *v, rov_plant_params *par) {
     rov_plant_default_params(par); /* fields the FMU does not expose keep the plant's defaults */
-    par->p1 = v->p1;
-    par->p2 = v->p2;
-    par->p3 = v->p3;
-    par->p4 = v->p4;
-    par->p5 = v->p5;
-    par->p6 = v->p6;
-    par->p7 = v->p7;
-    par->p8 = v->p8;
-    par->p9 = v->p9;
-    par->Vcx = v->Vcx;
-    par->Vcy = v->Vcy;
-    par->d_a = v->d_a;
-    par->T_max = v->T_max;
+    ROV_GLUE_COPY_MODEL_PARAMS(par, v);
     par->z0[0] = v->x0;
     par->z0[1] = v->y0;
     par->z0[2] = v->phi0;
