@@ -267,6 +267,9 @@ class Master:
         self.exchange = exchange
         self._check_connections()
         self.record = self._default_record(record)
+        if isinstance(backend, str) and backend not in BACKENDS:
+            raise CosimError(f"no stepping backend {backend!r} (have {', '.join(sorted(BACKENDS))}; "
+                             "'compiled' registers itself when cosim.fastloop is imported)")
         self.backend = BACKENDS[backend]() if isinstance(backend, str) else backend
 
     # ------------------------------------------------------------------ checks and layout

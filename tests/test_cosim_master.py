@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from cosim.component import Component, Kind, StepFn, TransferFn
-from cosim.errors import FMUError, SystemDescriptionError
+from cosim.errors import CosimError, FMUError, SystemDescriptionError
 from cosim.fmu import FMUComponent
 from cosim.master import Master, PythonBackend
 from cosim.results import read_csv, write_csv
@@ -216,6 +216,8 @@ def test_failed_fmu_is_not_called_again_but_freed(caplog: pytest.LogCaptureFixtu
 def test_bad_connections_are_rejected() -> None:
     ctrl = LawController(law)
     with FMUComponent(PLANT_FMU, "plant") as plant:
+        with pytest.raises(CosimError, match="no stepping backend 'turbo'"):
+            Master([ctrl, plant], ROV_CONNECTIONS, backend="turbo")
         with pytest.raises(SystemDescriptionError, match="no variable"):
             Master([ctrl, plant], [Connection("plant", "nope", "controller", "x")])
         with pytest.raises(SystemDescriptionError, match="not an output"):
