@@ -48,12 +48,11 @@ SEEDS.update({
 })
 
 
-# Reproducers of open findings: not seeds while open (they fail at once); move up when fixed.
-KNOWN_DEFECTS: dict[str, bytes] = {
+SEEDS.update({
     # H4: fsm_state (byte 196 of the layout-2 header) = INT32_MIN -> signed overflow in valid_fsm_state
     "H4_fsm_state_int_min": bytes([1, INIT, STEPS, 5, GET_STATE, 0, SERIALIZE, 0, DESERIALIZE, 0x81, 1])
     + word_mutation(196, -2**31) + bytes([STEPS, 3]),
-}
+})
 
 
 def main(argv: list[str]) -> int:
