@@ -185,11 +185,7 @@ def _run(a: argparse.Namespace) -> int:
     outputs = write_outputs(result, sc, out, plots=not a.no_plots)
     s = outputs.summary_data
     if not result.completed:
-        where = f" in {result.stopped_in}" if result.stopped_in else ""
-        what = "interrupted" if result.interrupted else f"stopped{where}"
-        print(f"{PROG}: {what} at t={result.stop_time:g} s ({result.steps_done} of {result.steps_planned} steps)"
-              + (f": {result.error}" if result.error is not None and not result.interrupted else "")
-              + f"; partial results written to {out}", file=sys.stderr)
+        print(f"{PROG}: {result.stop_message()}; partial results written to {out}", file=sys.stderr)
         return EXIT_INTERRUPTED if result.interrupted else EXIT_STOPPED
     det, iso = s["detection"], s["isolation"]
     pre = s["errors_pre_fault"]
