@@ -127,7 +127,10 @@ class FMUComponent(Component):
 
     # ------------------------------------------------------------------ lifecycle
     def _instantiate(self) -> None:
-        self._unzipdir = fmpy.extract(str(self.path))
+        try:
+            self._unzipdir = fmpy.extract(str(self.path))
+        except Exception as exc:  # a damaged archive (with --no-validate), a full disk
+            raise FMUError(self.name, "extract", detail=f"{type(exc).__name__}: {exc}") from exc
         try:
             self._slave = fmi2.FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzipdir,
                                          modelIdentifier=self.md.coSimulation.modelIdentifier,

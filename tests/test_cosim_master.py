@@ -235,6 +235,18 @@ def test_fmu_by_path_is_validated(tmp_path: Path) -> None:
         z.writestr("modelDescription.xml", "<fmiModelDescription fmiVersion='2.0'")
     with pytest.raises(FMUError, match="modelDescription"):
         FMUComponent(broken)
+    # modelDescription.xml reads fine, the binary is damaged: one FMUError, not a zlib/zipfile one
+    damaged = tmp_path / "damaged.fmu"
+    with zipfile.ZipFile(PLANT_FMU) as src, zipfile.ZipFile(damaged, "w", zipfile.ZIP_STORED) as dst:
+        for item in src.infolist():
+            dst.writestr(item.filename, src.read(item.filename))
+        so = dst.getinfo("binaries/linux64/ROVPlant.so")
+    data = bytearray(damaged.read_bytes())
+    at = so.header_offset + 30 + len(so.filename) + 1000
+    data[at] ^= 0xFF
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(FMUError, match="extract failed"):
+        FMUComponent(damaged, validate=False)
 
 
 def test_variables_by_name() -> None:
