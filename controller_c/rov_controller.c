@@ -23,6 +23,12 @@
 #define ROV_ZD_EPS 1e-9
 /* same relative slack as the plant: 0.01/0.001 must give 10 sub-steps, not 11 */
 #define ROV_NSUB_SLACK 1e-9
+/* slack of the isolation windows [s]: t - t_detect is a difference of communication points, so
+ * after 10 steps of 10 ms it may be 0.09999999999999 and must still count as iso_window_min */
+#define ROV_WINDOW_EPS 1e-12
+/* detection arms once every |s_i| stays below this fraction of its threshold (Assumption 5):
+ * half, so that sliding is established with a margin and not by |s_i| grazing the threshold */
+#define ROV_ARM_FRACTION 0.5
 
 /* [S, B, C] = K T (DESIGN.md section 3); column k is thruster k's body-frame signature, the
  * translational part pointing along phi - a (T1, T2) or phi + a (T3, T4), the yaw sign (-1)^k. */
@@ -333,7 +339,7 @@ static int solve3(double M[3][3], const double b[3], double x[3])
                        M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
                        M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
     int col, r, k;
-    if (fabs(det) < 1e-12)
+    if (fabs(det) < 1e-12) /* exactly 0 or +-4 here: any threshold between serves */
         return -1;
     for (col = 0; col < 3; ++col) {
         double A[3][3];
@@ -430,7 +436,7 @@ static void fdi_update(rov_ctrl *c, double t, double h, const double zp[3])
         const double g = h / ROV_BASE_TAU < 1.0 ? h / ROV_BASE_TAU : 1.0;
         for (i = 0; i < 3; ++i) {
             c->d_lp[i] += g * (c->d_hat[i] - c->d_lp[i]);
-            if (fabs(c->s[i]) > 0.5 * par->s_threshold[i])
+            if (fabs(c->s[i]) > ROV_ARM_FRACTION * par->s_threshold[i])
                 small = 0;
             if (fabs(c->s[i]) > par->s_threshold[i])
                 over = 1;
@@ -493,9 +499,9 @@ static void fdi_update(rov_ctrl *c, double t, double h, const double zp[3])
             }
         }
         c->isolation_confidence = c->J[second] > 0.0 ? 1.0 - c->J[best] / c->J[second] : 0.0;
-        if (t - c->t_detect >= par->iso_window_min - 1e-12 &&
+        if (t - c->t_detect >= par->iso_window_min - ROV_WINDOW_EPS &&
             (c->isolation_confidence >= par->iso_confidence_min ||
-             t - c->t_detect >= par->iso_window_max - 1e-12)) {
+             t - c->t_detect >= par->iso_window_max - ROV_WINDOW_EPS)) {
             c->fault_thruster = best + 1;
             c->t_isolate = t;
             c->fault_estimate = c->T_model[best];

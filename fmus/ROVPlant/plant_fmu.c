@@ -118,11 +118,8 @@ static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *ms
 int ROVPlant_check_state(const void *model, char *msg, size_t msg_len) {
     const rov_plant *m = (const rov_plant *)model;
     int i;
+    /* includes h_max >= ROV_PLANT_H_MAX_MIN, which bounds the sub-steps of a step */
     if (rov_plant_check_params(&m->par, msg, msg_len) != 0) return -1;
-    if (!(m->par.h_max >= 1e-9)) {
-        snprintf(msg, msg_len, "h_max = %g is below 1e-9 s", m->par.h_max);
-        return -1;
-    }
     for (i = 0; i < ROV_PLANT_NZ; i++) {
         if (!isfinite(m->z[i])) {
             snprintf(msg, msg_len, "state %s = %g is not finite", state_names[i], m->z[i]);
