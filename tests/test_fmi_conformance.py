@@ -170,15 +170,16 @@ def test_communication_points(inst: Instance) -> None:
     inst.init()
     h = step_size(inst)
     t = 0.0
-    for _ in range(3):
+    for _ in range(10):
         inst.fmu.doStep(t, h)
-        t += h                                   # accumulated: off from 3*h by an ulp or so
-    inst.fmu.doStep(3 * h, h)                    # the exact value is accepted as well
+        t += h                                   # accumulated, as fmpy and others do
+    assert t != 10 * h                           # so the two spellings of t_10 really differ (by ulps)
+    inst.fmu.doStep(10 * h, h)                   # the counter's spelling is accepted as well
     for bad_h in (0.0, -h, math.nan):
-        expect_error(inst.log, inst.fmu.doStep, 4 * h, bad_h, contains="communicationStepSize")
-    expect_error(inst.log, inst.fmu.doStep, 5 * h, h, contains="does not match the FMU time")
-    expect_error(inst.log, inst.fmu.doStep, 3 * h, h, contains="does not match the FMU time")
-    inst.fmu.doStep(4 * h, h)
+        expect_error(inst.log, inst.fmu.doStep, 11 * h, bad_h, contains="communicationStepSize")
+    expect_error(inst.log, inst.fmu.doStep, 12 * h, h, contains="does not match the FMU time")
+    expect_error(inst.log, inst.fmu.doStep, 10 * h, h, contains="does not match the FMU time")
+    inst.fmu.doStep(11 * h, h)
 
 
 # ---- state, reset, instances --------------------------------------------------------------------
