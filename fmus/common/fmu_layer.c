@@ -857,7 +857,7 @@ static int snap_valid(const fmu_instance *c, const void *blk, size_t size, const
             /* a copy: the block may be unaligned (serialized bytes) */
             void *tmp = mem_alloc(&c->cb, M->model_size > 0 ? M->model_size : 1);
             int bad;
-            char reason[MSG_LEN] = "";
+            char reason[MSG_LEN / 2] = ""; /* a one-line reason; leaves msg room for the prefix */
             if (tmp == NULL) {
                 *why = "out of memory";
                 return 0;
