@@ -208,6 +208,7 @@ def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = N
             raise EngineError(f"{engine}: process exited with {p.returncode}: " + " | ".join(tail))
         cols = read_csv(out)
         if csv_out is not None:
+            Path(csv_out).parent.mkdir(parents=True, exist_ok=True)
             shutil.move(out, csv_out)
         return cols
 

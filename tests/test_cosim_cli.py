@@ -185,7 +185,7 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path: Path) -> None:
 def test_engine_subcommand_runs_the_ssp_elsewhere(tmp_path: Path) -> None:
     ssp = tmp_path / "rov_system.ssp"
     assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(ssp)).returncode == 0
-    out = tmp_path / "lc.csv"
+    out = tmp_path / "new dir" / "lc.csv"          # its directory is created
     p = cli("engine", "libcosim", str(ssp), "--stop", "2", "-o", str(out))
     assert p.returncode == 0, p.stderr
     cols = read_csv(out)
