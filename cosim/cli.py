@@ -416,7 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except CosimError as exc:
+    except (CosimError, OSError) as exc:  # OSError: an output that cannot be written, a file that cannot be read
         if a.verbose >= 2:
             log.exception("details")
         print(f"{PROG}: error: {exc}", file=sys.stderr)

@@ -191,3 +191,13 @@ def test_engine_subcommand_runs_the_ssp_elsewhere(tmp_path: Path) -> None:
     cols = read_csv(out)
     assert len(cols["time"]) == 200 and cols["time"][-1] == pytest.approx(2.0)
     assert cols["plant.x"][-1] > 0.05   # moving towards the set point
+
+
+@needs_fmus
+def test_an_output_that_cannot_be_written_is_one_line_and_exit_1(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the output directory should go")
+    p = cli("run", "--stop", "0.05", "--out", str(blocker / "o"), "--no-plots", "--no-validate")
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("rov-cosim: error:") and str(blocker) in lines[0]
