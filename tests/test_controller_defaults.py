@@ -56,3 +56,16 @@ def test_fmu_start_values_are_the_core_defaults(core_defaults: dict[str, float])
     assert set(starts) == set(core_defaults) - {"reserved"}, "an FMU parameter without a core field or v.v."
     differ = {n: (starts[n], core_defaults[n]) for n in starts if float(starts[n]) != float(core_defaults[n])}
     assert not differ, f"FMU start value vs rov_ctrl_default_params: {differ}"
+
+
+def test_controller_nominal_model_is_the_plant_default(core_defaults: dict[str, float]) -> None:
+    """DESIGN.md section 3: the plant's default parameters are the nominal ones the controller is
+    designed with (the scenarios perturb the plant from there).  d_a is left out: the plant declares
+    the rounded 0.919 m where the controller uses (0.8 + 0.5) sin(pi/4) = 0.91924 m, 2.6e-4 apart
+    relative (reported; cosim's Python plant mirrors the plant's 0.919)."""
+    with (ROOT / "fmus" / "ROVPlant" / "variables.toml").open("rb") as f:
+        plant = {v["name"]: v.get("start") for v in tomllib.load(f)["variable"]}
+    shared = [f"p{i}" for i in range(1, 10)] + ["Vcx", "Vcy", "T_max"]
+    differ = {n: (plant[n], core_defaults[n]) for n in shared if float(plant[n]) != core_defaults[n]}
+    assert not differ, f"plant start value vs controller nominal: {differ}"
+    assert plant["d_a"] == pytest.approx(core_defaults["d_a"], rel=3e-4)
