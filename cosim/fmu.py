@@ -267,9 +267,6 @@ class FMUComponent(Component):
     def variable_names(self) -> list[str]:
         return list(self._vars)
 
-    def names_with(self, causality: str) -> list[str]:
-        return [v.name for v in self._vars.values() if v.causality == causality]
-
     def start_value(self, name: str) -> float | int | bool | None:
         v = self.variable(name)
         if v.start is None:

@@ -1,6 +1,7 @@
 """The co-simulated system: components, connections, parameter values, step size.
 
-Both the SSP reader and the built-in ROV system produce a :class:`SystemSpec`; the master runs one.
+The SSP reader produces a :class:`SystemSpec` and :func:`cosim.ssp.pack_rov_ssp` writes one; the
+ROV loop's instance names and connections (DESIGN §4) are defined here once.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from pathlib import Path
 
 from .errors import SystemDescriptionError
 
-__all__ = ["ComponentSpec", "Connection", "SystemSpec", "rov_system", "PLANT", "CONTROLLER", "ROV_CONNECTIONS"]
+__all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "ROV_CONNECTIONS"]
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -58,13 +59,3 @@ ROV_CONNECTIONS: list[Connection] = (
     [Connection(PLANT, v, CONTROLLER, v) for v in ("x", "y", "phi")]
     + [Connection(CONTROLLER, f"T{j}", PLANT, f"T{j}") for j in range(1, 5)]
 )
-
-
-
-def rov_system(plant: str | Path, controller: str | Path, step_size: float | None = None) -> SystemSpec:
-    """The two-FMU ROV loop of DESIGN §1 with its fixed connection list."""
-    return SystemSpec(
-        components=[ComponentSpec(PLANT, Path(plant)), ComponentSpec(CONTROLLER, Path(controller))],
-        connections=list(ROV_CONNECTIONS),
-        step_size=step_size,
-    )
