@@ -36,7 +36,7 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-from .component import Component
+from .component import Component, Kind
 from .errors import CosimError, FMUError, SystemDescriptionError
 from .system import Connection
 
@@ -245,6 +245,22 @@ class _Block:
     r0: int = 0
     i0: int = 0
 
+    def reads(self) -> list[tuple[list[str], Kind, Literal["R", "I"], int]]:
+        """(names, kind, buffer, first column) of each fmi2Get* call that records this block."""
+        out: list[tuple[list[str], Kind, Literal["R", "I"], int]] = []
+        if self.reals:
+            out.append((self.reals, "Real", "R", self.r0))
+        if self.ints:
+            out.append((self.ints, "Integer", "I", self.i0))
+        if self.bools:
+            out.append((self.bools, "Boolean", "I", self.i0 + len(self.ints)))
+        return out
+
+
+def _real_columns(blocks: dict[str, _Block]) -> dict[str, int]:
+    """``"<instance>.<variable>"`` -> its column in the Real record buffer."""
+    return {f"{n}.{v}": b.r0 + i for n, b in blocks.items() for i, v in enumerate(b.reals)}
+
 
 class Master:
     """Fixed-step master over named components and connections.
@@ -334,7 +350,7 @@ class Master:
     # ------------------------------------------------------------------ plan
     def _ops(self, blocks: dict[str, _Block], R: np.ndarray, source_row: Callable[[str, str], int]) -> list[Op]:
         ops: list[Op] = []
-        col = {f"{n}.{v}": blocks[n].r0 + i for n in blocks for i, v in enumerate(blocks[n].reals)}
+        col = _real_columns(blocks)
         for name in self.order:
             comp = self.components[name]
             ins = [c for c in self.connections if c.dst == name]
@@ -350,13 +366,8 @@ class Master:
                 else:
                     ops.append(self._gather_op(comp, dst_vars, row, cols, R))
             ops.append(self._step_op(comp))
-            b = blocks[name]
-            if b.reals:
-                ops.append(self._read_op(comp, b.reals, "Real", "R", b.r0))
-            if b.ints:
-                ops.append(self._read_op(comp, b.ints, "Integer", "I", b.i0))
-            if b.bools:
-                ops.append(self._read_op(comp, b.bools, "Boolean", "I", b.i0 + len(b.ints)))
+            for names, kind, buf, offset in blocks[name].reads():
+                ops.append(self._read_op(comp, names, kind, buf, offset))
         return ops
 
     def _write_op(self, comp: Component, names: list[str], row: int, offset: int) -> Op:
@@ -379,8 +390,8 @@ class Master:
     def _step_op(self, comp: Component) -> Op:
         return Op(comp, "step", "fmi2DoStep", fn=comp.stepper())
 
-    def _read_op(self, comp: Component, names: list[str], kind: str, buf: str, offset: int) -> Op:
-        fn = comp.reader(names, kind)  # type: ignore[arg-type]
+    def _read_op(self, comp: Component, names: list[str], kind: Kind, buf: Literal["R", "I"], offset: int) -> Op:
+        fn = comp.reader(names, kind)
         return Op(comp, "read", f"fmi2Get{kind}", buf, 1, offset, len(names), fn, getattr(fn, "vrs", None))
 
     # ------------------------------------------------------------------ run
@@ -472,26 +483,22 @@ class Master:
                 raise SystemDescriptionError(f"parameters given for unknown component {name!r}")
         for name in self.order:
             self.components[name].setup(start, stop, parameters.get(name, {}))
-        readers = []
-        writers = []
-        for name in self.order:
-            comp = self.components[name]
-            b = blocks[name]
-            if b.reals:
-                readers.append((comp.reader(b.reals, "Real"), R, b.r0))
-            if b.ints:
-                readers.append((comp.reader(b.ints, "Integer"), I, b.i0))
-            if b.bools:
-                readers.append((comp.reader(b.bools, "Boolean"), I, b.i0 + len(b.ints)))
-        col = {f"{n}.{v}": blocks[n].r0 + i for n in blocks for i, v in enumerate(blocks[n].reals)}
-        for c in self.connections:
-            writers.append((self.components[c.dst].writer([c.dst_var]), col[f"{c.src}.{c.src_var}"]))
+        # row 0 of the record buffers: addresses of each read and of each connection's source value
+        reads = [(self.components[name].reader(names, kind),
+                  R.ctypes.data + offset * 8 if buf == "R" else I.ctypes.data + offset * 4)
+                 for name in self.order for names, kind, buf, offset in blocks[name].reads()]
+        col = _real_columns(blocks)
+        writes = [(self.components[c.dst].writer([c.dst_var]), R.ctypes.data + col[f"{c.src}.{c.src_var}"] * 8)
+                  for c in self.connections]
+
+        def read_outputs() -> None:
+            for read, address in reads:
+                read(address)
 
         def propagate() -> None:
-            for read, buf, off in readers:
-                read(buf.ctypes.data + off * buf.itemsize)
-            for write, off in writers:
-                write(R.ctypes.data + off * 8)
+            read_outputs()
+            for write, address in writes:
+                write(address)
 
         # In initialization mode: one pass per component settles any chain of feedthrough.
         for _ in range(len(self.order)):
@@ -499,6 +506,4 @@ class Master:
         for name in self.order:
             self.components[name].exit_initialization()
         propagate()
-        # Re-read after the last writes so row 0 shows the outputs the first step starts from.
-        for read, buf, off in readers:
-            read(buf.ctypes.data + off * buf.itemsize)
+        read_outputs()  # after the last writes: row 0 shows the outputs the first step starts from
