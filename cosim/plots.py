@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Callable, Mapping
 
 import numpy as np
+
+if TYPE_CHECKING:  # matplotlib is imported when plotting, not with the package
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["plot_all", "FIGURES"]
 
@@ -18,7 +22,7 @@ FIGURES = {
 }
 
 
-def _mark(ax, t_fault: float | None, t_detect: float | None) -> None:
+def _mark(ax: Axes, t_fault: float | None, t_detect: float | None) -> None:
     if t_fault is not None:
         ax.axvline(t_fault, color="tab:red", lw=0.8, ls="--", label="fault")
     if t_detect is not None:
@@ -39,7 +43,7 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
     t = time
     paths: list[Path] = []
 
-    def save(fig, name: str) -> None:
+    def save(fig: Figure, name: str) -> None:
         fig.suptitle(f"{FIGURES[name]}" + (f" - {title}" if title else ""), fontsize=10)
         fig.tight_layout()
         p = out / name
@@ -51,7 +55,7 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
     if t_fault is not None and len(t) and t[0] < t_fault < t[-1]:
         zoom = (max(t[0], t_fault - 2.0), min(t[-1], t_fault + 10.0))
 
-    def figure(n: int, height: float, panel: Callable[[Any, int], None], ylabel: Callable[[int], str],
+    def figure(n: int, height: float, panel: Callable[[Axes, int], None], ylabel: Callable[[int], str],
                name: str, legend_loc: str) -> None:
         ncols = 2 if zoom else 1
         fig, axs = plt.subplots(n, ncols, figsize=(11 if zoom else 8, height), sharex="col", squeeze=False,
@@ -84,7 +88,7 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
 
     refs = [("x", set_point[0], "m", 1.0), ("y", set_point[1], "m", 1.0), ("phi", set_point[2], "deg", 180 / math.pi)]
 
-    def outputs(ax, i: int) -> None:
+    def outputs(ax: Axes, i: int) -> None:
         var, ref, unit, scale = refs[i]
         if f"plant.{var}" in c:
             ax.plot(t, c[f"plant.{var}"] * scale, label=var)
@@ -92,7 +96,7 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
 
     figure(3, 7, outputs, lambda i: f"{refs[i][0]} [{refs[i][2]}]", "fig2_outputs.png", "lower right")
 
-    def thrusters(ax, i: int) -> None:
+    def thrusters(ax: Axes, i: int) -> None:
         j = i + 1
         if f"controller.T{j}" in c:
             ax.plot(t, c[f"controller.T{j}"], label=f"T{j} commanded")
@@ -103,14 +107,14 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
 
     vel = (("x_dot", "m/s"), ("y_dot", "m/s"), ("phi_dot", "rad/s"))
 
-    def obs_errors(ax, i: int) -> None:
+    def obs_errors(ax: Axes, i: int) -> None:
         v, k = vel[i][0], i + 1
         if f"plant.{v}" in c and f"controller.xi{k}" in c:
             ax.plot(t, c[f"plant.{v}"] - c[f"controller.xi{k}"], label=f"e{k} = {v} - xi{k}")
 
     figure(3, 7, obs_errors, lambda i: f"e{i + 1} [{vel[i][1]}]", "fig4_observation_errors.png", "upper right")
 
-    def surfaces(ax, i: int) -> None:
+    def surfaces(ax: Axes, i: int) -> None:
         if f"controller.s{i + 1}" in c:
             ax.plot(t, c[f"controller.s{i + 1}"], label=f"s{i + 1}")
 
