@@ -48,7 +48,8 @@ _ENV_IDS = itertools.count(1)
 def _route_log(env: int | None, instance: bytes | None, status: int, category: bytes | None,
                message: bytes | None) -> None:
     name = _ENV_NAMES.get(env or 0) or (instance or b"").decode("utf-8", "replace") or "unknown"
-    text = (message or b"").decode("utf-8", "replace")
+    # fmpy's proxy has undone '%%'; FMI 2.0 (2.1.5) escapes a literal '#' as '##' (#r12# names a variable)
+    text = (message or b"").decode("utf-8", "replace").replace("##", "#")
     cat = (category or b"").decode("utf-8", "replace")
     FMU_LOG.getChild(name).log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
 

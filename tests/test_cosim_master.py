@@ -337,3 +337,12 @@ a.close()
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "FMUError"
     assert any(ln.startswith("cosim.fmu.first|") and "T1" in ln for ln in p.stderr.splitlines()), p.stderr
+
+
+def test_fmu_messages_arrive_unescaped(caplog: pytest.LogCaptureFixture) -> None:
+    """The FMU writes '%' as '%%' and '#' as '##' (FMI 2.0 section 2.1.5); the log shows them once."""
+    caplog.set_level(logging.DEBUG, logger="cosim.fmu")
+    with FMUComponent(PLANT_FMU, "p#1 100%", logging_on=True):
+        pass
+    texts = [r.getMessage() for r in caplog.records if r.name == "cosim.fmu.p#1 100%"]
+    assert any("instance 'p#1 100%'" in t for t in texts), texts
