@@ -10,6 +10,7 @@ model's check_state hook, fmi2DeSerializeFMUstate accepted such blocks.
 
 from __future__ import annotations
 
+import math
 import struct
 from pathlib import Path
 
@@ -87,7 +88,7 @@ def _serialized(inst: Instance) -> StateBytes:
     s = StateBytes(data)
     # the layout this test assumes, checked on the real block
     assert struct.unpack_from("<6d", s.b, s.model_off + s.model_size - 48) == pytest.approx(
-        (0.2, -0.1, 0.05, 1.0, 1.0, 30.0 * 3.141592653589793 / 180.0))
+        (0.2, -0.1, 0.05, 1.0, 1.0, math.radians(30.0)))
     assert s.get_int("started") == 1 and s.get_int("hist_count") >= 1
     assert s.get_par(PAR_T_REDUNDANT, "<d") == 500.0 and s.get_par(PAR_REDUNDANT_THRUSTER, "<i") == 1
     assert s.get_par(PAR_H_OBS_MAX, "<d") == 1e-3
