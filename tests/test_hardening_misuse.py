@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import sys
+import threading
 import zipfile
 from pathlib import Path
 
@@ -698,3 +699,47 @@ def test_serialized_state_restores_in_another_process(lib: Library, info: FmuInf
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=os.environ.copy())
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == here
+
+
+def _drive(lib: Library, info: FmuInfo, step: float, variant: int, steps: int,
+           barrier: "threading.Barrier | None" = None) -> list[list[str]]:
+    """One instance fed a deterministic input sequence of its own; outputs of every step (hex)."""
+    inst, cb = new(lib, info, name=f"v{variant}")
+    try:
+        inst.initialize()
+        inputs = info.vars_where(type="Real", causality="input")
+        if barrier is not None:
+            barrier.wait()
+        trace = []
+        for k in range(steps):
+            vals = [float(v.start or 0.0) + (1 + variant) * 0.1 * math.sin(0.01 * k + j) for j, v in enumerate(inputs)]
+            assert inst.set_real([v.vr for v in inputs], vals) == F.fmi2OK, cb.text()
+            assert inst.do_step(k * step, step) == F.fmi2OK, cb.text()
+            trace.append([x.hex() for x in values(inst, info, "output")[0]])
+        return trace
+    finally:
+        inst.free()
+
+
+def test_two_instances_in_two_threads_match_their_solo_runs(lib: Library, info: FmuInfo, step: float) -> None:
+    """ctypes releases the GIL during the calls, so the two instances really run at the same time."""
+    steps = 1500
+    solo = [_drive(lib, info, step, v, steps) for v in (0, 1)]
+    assert solo[0] != solo[1]
+    barrier = threading.Barrier(2)
+    results: dict[int, list[list[str]]] = {}
+    errors: list[BaseException] = []
+
+    def worker(v: int) -> None:
+        try:
+            results[v] = _drive(lib, info, step, v, steps, barrier)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=worker, args=(v,)) for v in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert results[0] == solo[0] and results[1] == solo[1]
