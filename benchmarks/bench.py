@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench.py [--plant build/ROVPlant.fmu] [--controller build/ROVController.fmu]
                                          [--sim-time-1ms 50] [--sim-time-10ms 150] [--repeats 3]
-                                         [--campaign-runs 16] [--json out.json]
+                                         [--campaign-runs 32] [--campaign-repeats 5] [--json out.json]
 
 Prints one Markdown table: microseconds per co-simulation step (one macro step: controller and
 plant each stepped once, their outputs exchanged and recorded) at h = 1 ms and 10 ms, for
@@ -276,20 +276,23 @@ def _burn(_: int) -> float:
     return time.perf_counter() - t
 
 
-def machine_parallelism() -> float:
-    """Speed-up a pure CPU-bound task gets from 2 processes right now: what the machine gives
-    (other load, shared or hyper-threaded vCPUs), against which the campaign speed-up is judged."""
+def machine_parallelism(repeats: int) -> float:
+    """Speed-up a pure CPU-bound task gets from 2 processes: what the machine gives (other load,
+    shared or hyper-threaded vCPUs), against which the campaign speed-up is judged.  Best of
+    ``repeats``, interleaved, as for the campaign."""
     from cosim.executors import LocalExecutor
+    serial = parallel = float("inf")
     with LocalExecutor(2) as ex:
         ex.warm_up()
         list(ex.map_unordered(_burn, range(2)))
-        t0 = time.perf_counter()
-        for _ in range(4):
-            _burn(0)
-        serial = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        list(ex.map_unordered(_burn, range(8)))
-        parallel = time.perf_counter() - t0
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(4):
+                _burn(0)
+            serial = min(serial, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            list(ex.map_unordered(_burn, range(8)))
+            parallel = min(parallel, time.perf_counter() - t0)
     return serial * 2 / parallel
 
 
@@ -303,8 +306,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-time-1ms", type=float, default=50.0, help="simulated seconds at h = 1 ms")
     ap.add_argument("--sim-time-10ms", type=float, default=150.0, help="simulated seconds at h = 10 ms")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--campaign-runs", type=int, default=16,
+    ap.add_argument("--campaign-runs", type=int, default=32,
                     help="runs of the shipped campaign timed per worker count")
+    ap.add_argument("--campaign-repeats", type=int, default=5,
+                    help="interleaved repeats of the 1- and 2-worker campaign timing (best of)")
     ap.add_argument("--skip-libcosim", action="store_true")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON")
     args = ap.parse_args(argv)
@@ -340,12 +345,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench: campaign throughput ({args.campaign_runs} runs) ...", file=sys.stderr)
     tp1 = tp2 = 0.0
     w1 = w2 = c1 = c2 = float("inf")
-    for _ in range(max(1, args.repeats - 1)):  # interleaved, best of: load from elsewhere only slows
+    for _ in range(args.campaign_repeats):  # interleaved, best of: load from elsewhere only slows
         t, w, c = campaign_throughput(plant, ctrl, args.campaign_runs, 1)
         tp1, w1, c1 = max(tp1, t), min(w1, w), min(c1, c)
         t, w, c = campaign_throughput(plant, ctrl, args.campaign_runs, 2)
         tp2, w2, c2 = max(tp2, t), min(w2, w), min(c2, c)
-    par = machine_parallelism()
+    par = machine_parallelism(args.campaign_repeats)
 
     n_outputs = sum(v.causality == "output" for f in (plant, ctrl)
                     for v in read_model_description(str(f)).modelVariables)
