@@ -123,3 +123,57 @@ def test_model_description_not_matching_the_ssp_is_one_clear_error(fmus: Path, t
     bad = _ssp_with_changed_plant_description(ssp, tmp_path / "bad.ssp", change)
     p = cosim("run", "--ssp", bad, "--stop", "1", "--out", tmp_path / "out", "--no-plots", "-q")
     assert_clear_failure(p, mention)
+
+
+_MUTATE = r"""
+import contextlib, io, json, random, re, sys
+from pathlib import Path
+from cosim.cli import main
+
+base = Path(sys.argv[1]).read_text().splitlines()
+out = Path(sys.argv[2])
+tokens = ['"x"', "true", "-1", "nan", "inf", "-inf", "1e308", "[]", "{a = 1}", "0", "-0.0", '"stuck"',
+          "3", "99", "1.5", '"incipient"', "[1, 2]", '""', "-1e-300", "5"]
+rng = random.Random(20261212)
+results = []
+for n in range(300):
+    lines = list(base)
+    for _ in range(rng.randint(1, 3)):
+        i = rng.choice([k for k, ln in enumerate(lines) if re.match(r"^\w+\s*=", ln)])
+        r = rng.random()
+        if r < 0.7:
+            lines[i] = lines[i].split("=")[0] + "= " + rng.choice(tokens)
+        elif r < 0.85:
+            lines[i] = "bogus_key " + lines[i][lines[i].index("="):]
+        else:
+            del lines[i]
+    path = out / f"s{n}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            rc = main(["validate", "--no-fmus", "--scenario", str(path), "-q"])
+        except SystemExit as e:  # argparse
+            rc = e.code
+        except Exception as e:  # a traceback is what the test is looking for
+            rc, err = "exception", io.StringIO(f"Traceback: {type(e).__name__}: {e}")
+    results.append({"file": str(path), "rc": rc, "err": err.getvalue()})
+print(json.dumps(results))
+"""
+
+
+def test_mutated_scenarios_get_a_verdict_never_a_traceback(tmp_path: Path) -> None:
+    """300 seeded random mutations of the paper scenario (values of the wrong type, NaN/inf/huge,
+    unknown keys, dropped lines) through `rov-cosim validate --no-fmus`, in one child process: each
+    is accepted (0) or refused as a usage error (2) with one error line, never a traceback."""
+    script = tmp_path / "mutate.py"
+    script.write_text(_MUTATE)
+    p = subprocess.run([sys.executable, str(script), str(ROOT / "cosim" / "data" / "paper.toml"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    results = json.loads(p.stdout)
+    for r in results:
+        assert r["rc"] in (0, 2), (r, Path(r["file"]).read_text())
+        assert "Traceback" not in r["err"] and r["err"].count("rov-cosim: error") <= 1, r
+    verdicts = {rc: sum(r["rc"] == rc for r in results) for rc in (0, 2)}
+    assert verdicts[0] > 0 and verdicts[2] > 0, verdicts  # both occur: the mutations bite
