@@ -59,7 +59,8 @@ fi
 #    take their FMUs from ROV_FMU_DIR / HARDENING_FMU_DIR)
 suites=(tests/test_hardening_misuse.py)
 if [ $quick = 0 ]; then
-  for t in tests/test_fmi_misuse.py tests/test_fmi_state.py tests/test_fmi_plant.py tests/test_fmi_conformance.py; do
+  for t in tests/test_fmi_misuse.py tests/test_fmi_state.py tests/test_fmi_plant.py tests/test_fmi_conformance.py \
+           tests/test_plant_state_header.py tests/test_controller_state.py; do
     [ -f "$root/$t" ] && suites+=("$t")
   done
 fi
