@@ -216,13 +216,14 @@ def _configure_validate(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the shipped paper.toml)")
     _fmu_arguments(p)
     p.add_argument("--ssp", metavar="FILE", help="also read and check this SSP archive")
-    p.add_argument("--no-fmus", action="store_true", help="only check the scenario")
+    p.add_argument("--no-fmus", action="store_true", help="only check the scenario (its number of steps only if it "
+                   "gives a step: else the controller FMU's step is needed)")
     return _validate
 
 
 def _validate(a: argparse.Namespace) -> int:
     from .fmu import FMUComponent
-    from .run import check_overrides, resolve_fmus
+    from .run import check_overrides, resolve_fmus, with_step
     from .scenario import load_scenario
     from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
@@ -238,6 +239,7 @@ def _validate(a: argparse.Namespace) -> int:
                 if not comps[inst].has_variable(var) or comps[inst].causality(var) != want:
                     raise FMUError(comps[inst].name, "interface check", detail=f"{var} must be an {want}")
         check_overrides(sc, comps)
+        with_step(sc, c.default_step, f"the {c.name} FMU's DefaultExperiment")  # the horizon in the steps run takes
         print(f"{pp}: ok ({len(p.variable_names)} variables)")
         print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
     if a.ssp:

@@ -22,17 +22,29 @@ from .results import summarize, write_csv, write_summary
 from .scenario import Scenario
 from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
-__all__ = ["simulate", "write_outputs", "resolve_fmus", "Outputs", "DEFAULT_STEP"]
+__all__ = ["simulate", "write_outputs", "resolve_fmus", "with_step", "Outputs", "DEFAULT_STEP"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_STEP = 0.01  # used only if neither the scenario nor the controller FMU gives one
+_INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
 def resolve_fmus(fmu_dir: str | Path = "build", plant: str | Path | None = None,
                  controller: str | Path | None = None) -> tuple[Path, Path]:
     d = Path(fmu_dir)
     return (Path(plant) if plant else d / "ROVPlant.fmu", Path(controller) if controller else d / "ROVController.fmu")
+
+
+def with_step(scenario: Scenario, step: float | None, source: str) -> tuple[Scenario, float]:
+    """The scenario with the step a run takes, and that step: the scenario's, else ``step`` (named
+    ``source`` in a message), else :data:`DEFAULT_STEP`. The horizon is checked in steps of it
+    (ScenarioError), so that a stop of 1e308 s is refused before the master sizes its buffers."""
+    if scenario.step is not None:
+        return scenario, scenario.step
+    if not step:
+        step, source = DEFAULT_STEP, "cosim.run.DEFAULT_STEP"
+    return scenario.with_overrides(f"step {step:g} s from {source}", step=step), step
 
 
 def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
@@ -45,6 +57,12 @@ def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
             if comp.causality(key) not in ("parameter", "input"):
                 raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key!r} is a {comp.causality(key)} of "
                                     f"{comp.name}, not a parameter or input")
+            value = table[key]
+            if comp.kind(key) == "Integer" and (isinstance(value, (bool, float)) or
+                                                not _INT32_MIN <= value <= _INT32_MAX):
+                # the value goes through a C int: 2**32 + 2 would arrive as 2, 2.7 as 2
+                raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key} is an Integer of {comp.name}: "
+                                    f"it needs a whole number in {_INT32_MIN}..{_INT32_MAX}, not {value!r}")
 
 
 def simulate(scenario: Scenario, plant: str | Path | None = None, controller: str | Path | None = None, *,
@@ -67,8 +85,7 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
                                                                          logging_on=logging_on)
         stack.enter_context(c)
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
-        step = scenario.step or c.default_step or DEFAULT_STEP
-        scenario = scenario.with_overrides(step=step)
+        scenario, step = with_step(scenario, c.default_step, f"the {c.name} FMU's DefaultExperiment")
         nominal: dict[str, float] = {}
         for k in scenario.perturbed:
             v = p.start_value(k)
@@ -129,7 +146,9 @@ def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool =
         names = [c.name for c in comps]
         order = [CONTROLLER, PLANT] if set(names) == {CONTROLLER, PLANT} else names
         by_name = {c.name: c for c in comps}
-        step = scenario.step or spec.step_size or by_name.get(CONTROLLER, comps[0]).default_step or DEFAULT_STEP
+        ctrl = by_name.get(CONTROLLER, comps[0])
+        scenario, step = (with_step(scenario, spec.step_size, f"{Path(ssp).name}'s step annotation") if spec.step_size
+                          else with_step(scenario, ctrl.default_step, f"the {ctrl.name} FMU's DefaultExperiment"))
         master = Master(comps, spec.connections, exchange=(exchange or scenario.exchange),  # type: ignore[arg-type]
                         order=order, backend=backend)
         params = {c.name: dict(c.parameters) for c in spec.components}

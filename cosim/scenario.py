@@ -19,12 +19,20 @@ from typing import Any
 from .errors import ScenarioError
 
 __all__ = ["Scenario", "Fault", "Evaluation", "load_scenario", "parse_scenario", "default_scenario_path",
-           "FAULT_TYPES", "PARAMETERS"]
+           "FAULT_TYPES", "PARAMETERS", "MAX_STEPS", "MAX_TIME_TO_STEP"]
 
 PARAMETERS = tuple(f"p{i}" for i in range(1, 10))
 # scenario spelling -> plant fault_type code ("dead" is "stuck" at 0 N: Scenario.parameters forces the value)
 FAULT_TYPES = {"none": 0, "stuck": 1, "dead": 1, "incipient": 2}
 EXCHANGES = ("gauss-seidel", "jacobi")
+# The master keeps every communication point of a run in memory (about 0.5 kB per step for the ROV
+# system's default recording) and writes each to results.csv (about 0.56 kB): 10^6 steps is ~0.5 GB
+# of each and some 30 s of stepping, 6700 times the paper's 150 s at 10 ms. A longer horizon is
+# refused before anything is allocated (a stop of 1e308 s asked for an infinite buffer).
+MAX_STEPS = 1_000_000
+# t_n = start + n*step is a double: past |t|/step = 1e12 a step is resolved to worse than 2e-4 of
+# itself, so the FMUs would be handed communication points that do not advance by the step.
+MAX_TIME_TO_STEP = 1e12
 
 Value = float | int | bool
 
@@ -75,11 +83,14 @@ class Scenario:
     controller: dict[str, Value] = field(default_factory=dict)
     source: str = "<built-in>"
 
-    def with_overrides(self, **kw: Any) -> "Scenario":
-        """A copy with experiment values replaced (CLI --step/--stop/--exchange), re-validated."""
+    def with_overrides(self, origin: str = "command line", **kw: Any) -> "Scenario":
+        """A copy with experiment values replaced (CLI --step/--stop/--exchange), re-validated.
+
+        ``origin`` says where the new values come from, in the error message of a refused one.
+        """
         kw = {k: v for k, v in kw.items() if v is not None}
         new = replace(self, **kw)
-        _check_experiment(new, f"{self.source} (command line)")
+        _check_experiment(new, f"{self.source} ({origin})")
         return new
 
     def parameters(self, plant_nominal: dict[str, float]) -> dict[str, dict[str, Value]]:
@@ -96,6 +107,9 @@ class Scenario:
                 # 12 significant digits: 3300 rather than 3300.0000000000005, so that every
                 # importer parsing the SSP's decimal text gets the very same double
                 plant[p] = float(f"{plant_nominal[p] * (1.0 + self.perturbation):.12g}")
+                if not math.isfinite(plant[p]):
+                    raise ScenarioError(f"scenario {self.source}: [perturbation] relative = {self.perturbation:g} "
+                                        f"makes {p} = {plant_nominal[p]:g} * (1 + {self.perturbation:g}) overflow")
         f = self.fault
         plant["fault_thruster"] = f.thruster if f.active else 0
         plant["fault_type"] = FAULT_TYPES[f.type] if f.active else 0
@@ -129,6 +143,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
     "plant": {},        # free: FMU variable names, checked against the FMU when it is loaded
     "controller": {},
 }
+_FLOAT_MAX = 1.7976931348623157e308
 _TYPE_WORD = {str: "a string", list: "a list", int: "an integer", float: "a number", bool: "true/false"}
 
 
@@ -149,7 +164,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise ScenarioError(f"scenario {source}: not valid TOML: {exc}") from None
 
     def err(where: str, msg: str) -> ScenarioError:
@@ -170,9 +185,14 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         schema = _SCHEMA[tname]
         where = f"[{tname}] " if tname else ""
         for key, value in table.items():
+            if isinstance(value, int) and not isinstance(value, bool) and abs(value) > _FLOAT_MAX:
+                # TOML integers are unbounded in tomllib; float() of this one would raise OverflowError
+                raise err(where, f"{key} is too large ({len(str(abs(value)))} digits; at most {_FLOAT_MAX:.4g})")
             if tname in ("plant", "controller"):
                 if not isinstance(value, (bool, int, float)):
                     raise err(where, f"{key} must be a number or true/false, not {type(value).__name__}")
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise err(where, f"{key} must be finite, not {value}")
                 continue
             if key not in schema:
                 raise err(where, f"unknown key {key!r} (known: {', '.join(schema)})")
@@ -213,18 +233,36 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
 
 
 def _check_experiment(sc: Scenario, source: str) -> None:
+    """Start, stop and step give a time grid the master can allocate and the FMUs can resolve."""
     def bad(msg: str) -> ScenarioError:
-        return ScenarioError(f"scenario {source}: {msg}")
+        return ScenarioError(f"scenario {source}: [experiment] {msg}")
     if sc.exchange not in EXCHANGES:
-        raise bad(f"[experiment] exchange must be one of {', '.join(EXCHANGES)}, not {sc.exchange!r}")
+        raise bad(f"exchange must be one of {', '.join(EXCHANGES)}, not {sc.exchange!r}")
+    for key in ("start", "stop", "step"):  # parse_scenario refuses these; with_overrides/replace may not
+        v = getattr(sc, key)
+        if v is not None and not math.isfinite(v):
+            raise bad(f"{key} must be finite, not {v}")
     if sc.step is not None and not sc.step > 0:
-        raise bad(f"[experiment] step must be > 0 s, not {sc.step:g}")
+        raise bad(f"step must be > 0 s, not {sc.step:g}")
     if not sc.stop > sc.start:
-        raise bad(f"[experiment] stop ({sc.stop:g} s) must be after start ({sc.start:g} s)")
-    if sc.step is not None:
-        n = (sc.stop - sc.start) / sc.step
-        if abs(n - round(n)) > 1e-9 * max(1.0, n):
-            raise bad(f"[experiment] stop - start = {sc.stop - sc.start:g} s is not a whole number of steps of {sc.step:g} s")
+        raise bad(f"stop ({sc.stop:g} s) must be after start ({sc.start:g} s)")
+    horizon = sc.stop - sc.start
+    if not math.isfinite(horizon):
+        raise bad(f"stop - start = {sc.stop:g} - ({sc.start:g}) s is not a finite number")
+    if sc.step is None:
+        return  # the FMU's step is known once it is loaded: run and validate check again with it
+    if sc.step > horizon * (1 + 1e-9):
+        raise bad(f"step ({sc.step:g} s) is longer than stop - start ({horizon:g} s)")
+    n = horizon / sc.step
+    if not math.isfinite(n) or n > MAX_STEPS * (1 + 1e-9):
+        count = (f"{n:.0f}" if n < 1e12 else f"{n:.3g}") if math.isfinite(n) else f"more than {_FLOAT_MAX:.2g}"
+        raise bad(f"stop - start = {horizon:.10g} s needs {count} steps of {sc.step:g} s; the limit is {MAX_STEPS} "
+                  f"(every communication point is kept in memory and written to results.csv)")
+    if max(abs(sc.start), abs(sc.stop)) / sc.step > MAX_TIME_TO_STEP:
+        raise bad(f"step ({sc.step:g} s) is too small to be resolved at t = {max(abs(sc.start), abs(sc.stop)):g} s "
+                  f"(|t|/step must stay below {MAX_TIME_TO_STEP:g} in double precision)")
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise bad(f"stop - start = {horizon:g} s is not a whole number of steps of {sc.step:g} s")
 
 
 def _check_values(sc: Scenario, source: str) -> None:

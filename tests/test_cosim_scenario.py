@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import ScenarioError
-from cosim.scenario import PARAMETERS, default_scenario_path, load_scenario, parse_scenario
+from cosim.scenario import MAX_STEPS, PARAMETERS, default_scenario_path, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,6 +60,19 @@ def test_dead_thruster_is_stuck_at_zero() -> None:
     ("[fault]\nthruster = 1\ntype = \"incipient\"\ntau = 0.0\n", ["tau must be > 0"]),
     ("[plant]\np1 = \"heavy\"\n", ["[plant]", "p1 must be a number"]),
     ("this is not toml", ["not valid TOML"]),
+    # impossible horizons, refused before the master sizes a buffer of (stop - start) / step rows
+    ("[experiment]\nstop = 1e308\nstep = 0.01\n", ["[experiment]", "stop - start = 1e+308 s",
+                                                    "more than 1.8e+308 steps", "limit is 1000000"]),
+    ("[experiment]\nstart = -1e308\nstop = 1e308\n", ["[experiment]", "stop - start", "not a finite number"]),
+    ("[experiment]\nstep = 1e-300\n", ["[experiment]", "1.5e+302 steps of 1e-300 s", "limit is 1000000"]),
+    ("[experiment]\nstep = 5e-324\n", ["[experiment]", "more than 1.8e+308 steps"]),
+    ("[experiment]\nstop = 10000.01\nstep = 0.01\n", ["1000001 steps of 0.01 s", "limit is 1000000"]),
+    ("[experiment]\nstep = 200.0\n", ["[experiment]", "step (200 s) is longer than stop - start (150 s)"]),
+    ("[experiment]\nstart = 1e13\nstop = 1.0000000001e13\nstep = 0.01\n", ["[experiment]", "too small to be resolved"]),
+    ("[experiment]\nstop = 1" + "0" * 400 + "\n", ["[experiment]", "stop is too large (401 digits"]),
+    ("[plant]\nh_max = 1" + "0" * 400 + "\n", ["[plant]", "h_max is too large"]),
+    ("[plant]\nh_max = inf\n", ["[plant]", "h_max must be finite"]),
+    ("[fault]\ntime = 1" + "0" * 5000 + "\n", ["not valid TOML", "4300 digits"]),  # tomllib's int() limit
 ])
 def test_invalid_scenarios_name_the_problem(text: str, words: list[str]) -> None:
     with pytest.raises(ScenarioError) as ei:
@@ -87,3 +100,22 @@ def test_cli_validate_scenario_only() -> None:
     p = subprocess.run([sys.executable, "-m", "cosim", "validate", "--no-fmus"], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     assert "paper.toml: ok" in p.stdout
+
+
+def test_horizon_limit_is_max_steps_exactly() -> None:
+    """MAX_STEPS steps are a run; one more is refused, also through with_overrides (--stop, --step)."""
+    sc = parse_scenario(f"[experiment]\nstep = 0.01\nstop = {MAX_STEPS * 0.01!r}\n", "long.toml")
+    assert round((sc.stop - sc.start) / sc.step) == MAX_STEPS
+    with pytest.raises(ScenarioError, match=r"long.toml \(command line\): \[experiment\] .* 1000001 steps"):
+        sc.with_overrides(stop=(MAX_STEPS + 1) * 0.01)
+    with pytest.raises(ScenarioError, match="stop must be finite"):
+        sc.with_overrides(stop=math.inf)
+    with pytest.raises(ScenarioError, match="step must be finite"):
+        sc.with_overrides(step=math.nan)
+    assert sc.with_overrides(stop=150.0).stop == 150.0
+
+
+def test_perturbation_that_overflows_a_parameter_names_it() -> None:
+    sc = parse_scenario("[perturbation]\nrelative = 1e308\nparameters = [\"p3\"]\n", "big.toml")
+    with pytest.raises(ScenarioError, match=r"big.toml: \[perturbation\] relative = 1e\+308 makes p3 = 20 \* "):
+        sc.parameters({p: 20.0 for p in PARAMETERS})

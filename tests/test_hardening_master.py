@@ -177,3 +177,41 @@ def test_mutated_scenarios_get_a_verdict_never_a_traceback(tmp_path: Path) -> No
         assert "Traceback" not in r["err"] and r["err"].count("rov-cosim: error") <= 1, r
     verdicts = {rc: sum(r["rc"] == rc for r in results) for rc in (0, 2)}
     assert verdicts[0] > 0 and verdicts[2] > 0, verdicts  # both occur: the mutations bite
+
+
+def _paper_with(tmp_path: Path, key: str, value: str, extra: str = "") -> Path:
+    """The shipped paper scenario with one `key = ...` line replaced (the findings' sed reproducers)."""
+    text = (ROOT / "cosim" / "data" / "paper.toml").read_text()
+    text, n = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    assert n == 1, key
+    path = tmp_path / f"{key}.toml"
+    path.write_text(text + extra)
+    return path
+
+
+@pytest.mark.parametrize("command", ["run", "validate"])
+def test_stop_1e308_is_refused_up_front_as_a_scenario_error(fmus: Path, tmp_path: Path, command: str) -> None:
+    """Finding M1: stop = 1e308 passed validation and `run` died with an OverflowError traceback
+    sizing the time grid. The paper scenario gives no step, so the horizon is checked in steps of
+    the controller FMU's default step as soon as it is known: one line naming the file and the
+    key, exit 2 (invalid scenario), and nothing written."""
+    sc = _paper_with(tmp_path, "stop", "1e308")
+    out = tmp_path / "out"
+    args = ["--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu", "--scenario", sc]
+    p = cosim(command, *args, *(["--out", out, "--no-plots"] if command == "run" else []))
+    line = assert_clear_failure(p, str(sc), "[experiment] stop - start = 1e+308 s", "limit is 1000000",
+                                "DefaultExperiment")
+    assert p.returncode == 2, line
+    assert not out.exists()
+
+
+def test_integer_override_beyond_a_c_int_is_refused_not_wrapped(fmus: Path, tmp_path: Path) -> None:
+    """[plant] fault_thruster = 2**32 + 2 went through ctypes' c_int as 2 (a fault on T2 nobody
+    asked for); a fractional value was truncated. Both are refused naming the key, exit 2."""
+    for value in (str(2**32 + 2), "2.5"):
+        sc = tmp_path / "override.toml"
+        sc.write_text(f"[plant]\nfault_thruster = {value}\n")
+        p = cosim("validate", "--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu",
+                  "--scenario", sc)
+        line = assert_clear_failure(p, str(sc), "[plant] fault_thruster is an Integer", value)
+        assert p.returncode == 2, line
