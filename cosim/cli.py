@@ -132,6 +132,11 @@ class _Progress:
             self.bar.close()
 
 
+def _num(v: float | None, spec: str) -> str:
+    """A summary figure; None is one that could not be computed (not finite, or an empty window)."""
+    return "n/a" if v is None else format(v, spec)
+
+
 # ---------------------------------------------------------------------- run
 @command("run", help="run a scenario (default: the paper's Section V) and write CSV, summary, figures, report",
          description="Run a scenario on ROVPlant.fmu + ROVController.fmu and write results.csv, summary.json, "
@@ -196,14 +201,11 @@ def _run(a: argparse.Namespace) -> int:
                      f"{iso['time_s'] if iso['time_s'] is not None else float('nan'):.3f} s")
     else:
         lines.append("  no fault detected")
-    if pre["x_m"] is not None:
-        lines.append(f"  max error {pre['window_s'][0]:g}-{pre['window_s'][1]:g} s: x {pre['x_m']:.2e} m, "
-                     f"y {pre['y_m']:.2e} m, phi {pre['phi_deg']:.3f} deg")
-    rec = s.get("errors_recovered")
-    if rec and rec["x_m"] is not None:
-        lines.append(f"  max error {rec['window_s'][0]:g}-{rec['window_s'][1]:g} s: x {rec['x_m']:.2e} m, "
-                     f"y {rec['y_m']:.2e} m, phi {rec['phi_deg']:.3f} deg")
-    lines.append(f"  peak thrust {s['peak_thrust_N']:.0f} N; results in {out}/ (report.md)")
+    for e in (pre, s.get("errors_recovered")):
+        if e and any(e[k] is not None for k in ("x_m", "y_m", "phi_deg")):
+            lines.append(f"  max error {e['window_s'][0]:g}-{e['window_s'][1]:g} s: x {_num(e['x_m'], '.2e')} m, "
+                         f"y {_num(e['y_m'], '.2e')} m, phi {_num(e['phi_deg'], '.3f')} deg")
+    lines.append(f"  peak thrust {_num(s['peak_thrust_N'], '.0f')} N; results in {out}/ (report.md)")
     print("\n".join(lines))
     return EXIT_OK
 

@@ -33,6 +33,15 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
              set_point: tuple[float, float, float], t_fault: float | None = None,
              t_detect: float | None = None, title: str = "") -> list[Path]:
     """Write the four figures into ``out_dir``; returns their paths. Missing columns are skipped."""
+    # scaled or subtracted columns may overflow (a run fed values near 1e308): plotted as they
+    # come out, without a RuntimeWarning per figure on the user's terminal
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _plot_all(time, columns, out_dir, set_point, t_fault, t_detect, title)
+
+
+def _plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str | Path,
+              set_point: tuple[float, float, float], t_fault: float | None, t_detect: float | None,
+              title: str) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -79,7 +88,9 @@ def plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str |
                         y = y[np.isfinite(y)]
                         if y.size:
                             pad = 0.05 * (float(y.max() - y.min()) or 1.0)
-                            ax.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
+                            lim = (float(y.min()) - pad, float(y.max()) + pad)
+                            if all(math.isfinite(v) for v in lim):  # matplotlib refuses infinite limits
+                                ax.set_ylim(*lim)
         axs[-1][0].set_xlabel("time [s]")
         if zoom:
             axs[0][1].set_title(f"around the fault ({zoom[0]:g}-{zoom[1]:g} s)", fontsize=9)

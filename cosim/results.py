@@ -67,7 +67,18 @@ def _first_time(time: np.ndarray, cond: np.ndarray) -> float | None:
 
 
 def summarize(result: RunResult, scenario: Scenario, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The numbers of summary.json from recorded columns ``plant.*`` and ``controller.*``."""
+    """The numbers of summary.json from recorded columns ``plant.*`` and ``controller.*``.
+
+    Also for a run that stopped at its first step or recorded values that are not finite: a
+    figure that cannot be computed is None (JSON null), a check that cannot be decided is None.
+    """
+    # inf - inf, overflowing sums: such a figure comes out non-finite and is reported as None,
+    # so numpy's RuntimeWarnings would only be noise on the user's terminal
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _summarize(result, scenario, extra)
+
+
+def _summarize(result: RunResult, scenario: Scenario, extra: dict[str, Any] | None) -> dict[str, Any]:
     c = result.columns
     t = result.time
     ev = scenario.evaluation
@@ -135,15 +146,23 @@ def summarize(result: RunResult, scenario: Scenario, extra: dict[str, Any] | Non
     pre_e, post_e = errors(pre), errors(post)
 
     def ok_window(e: dict[str, float | None]) -> bool | None:
-        if e["x_m"] is None:
-            return None
-        return e["x_m"] <= tol_pos and e["y_m"] <= tol_pos and e["phi_deg"] <= ev.yaw_tolerance_deg  # type: ignore[operator]
+        # None is an error that is not known: an empty window (the run stopped before it) or
+        # values that are not finite (phi0 = 1e308 rad is inf in degrees). One known error beyond
+        # its tolerance fails the window; else an unknown one leaves it undecided
+        pairs = ((e["x_m"], tol_pos), (e["y_m"], tol_pos), (e["phi_deg"], ev.yaw_tolerance_deg))
+        if any(v is not None and not v <= tol for v, tol in pairs):
+            return False
+        return None if any(v is None for v, _ in pairs) else True
 
+    # a run that ended (stopped, or its horizon) before the fault plus the deadline has not failed
+    # to detect it, and one that ended before the fault has not failed to isolate it: no verdict
+    detected = det_delay is not None and -eps <= det_delay <= ev.detection_deadline + eps
     checks = {
         "pre_fault_within_tolerance": ok_window(pre_e),
-        "detected_within_deadline": (det_delay is not None and -eps <= det_delay <= ev.detection_deadline + eps)
+        "detected_within_deadline": (detected if detected or stop >= tf + ev.detection_deadline - eps else None)
         if f.active else None,
-        "isolated_correct_thruster": (iso == f.thruster) if f.active else None,
+        "isolated_correct_thruster": ((iso == f.thruster) if iso != 0 or stop >= tf - eps else None)
+        if f.active else None,
         "recovered_within_tolerance": ok_window(post_e) if f.active else None,
         "no_false_alarm": not false_alarm,
     }

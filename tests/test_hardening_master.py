@@ -215,3 +215,82 @@ def test_integer_override_beyond_a_c_int_is_refused_not_wrapped(fmus: Path, tmp_
                   "--scenario", sc)
         line = assert_clear_failure(p, str(sc), "[plant] fault_thruster is an Integer", value)
         assert p.returncode == 2, line
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_phi0_1e308_writes_summary_and_report_without_a_traceback(fmus: Path, tmp_path: Path) -> None:
+    """Finding M2: with phi0 = 1e308 the yaw error is not finite in degrees (None in the summary)
+    and writing the results died in summarize (TypeError comparing None), so summary.json was
+    never written. Whether the FMUs stop at t=0 or carry on with the huge heading, the run now
+    writes all its outputs, and the exit code and message follow the run's outcome."""
+    sc = _paper_with(tmp_path, "phi0", "1e308")
+    out = tmp_path / "out"
+    p = cosim("run", "--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu",
+              "--scenario", sc, "--out", out)  # with the figures: they are fed the same values
+    assert "Traceback" not in p.stderr and "Warning" not in p.stderr, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / "report.md").is_file()
+    rows = _csv_rows(out / "results.csv")
+    assert float(rows[0]["time"]) == 0.0 and float(rows[0]["plant.phi"]) == 1e308
+    assert summary["errors_pre_fault"]["phi_deg"] is None      # 1e308 rad is inf degrees, or no window
+    assert summary["checks"]["pre_fault_within_tolerance"] is not True
+    if summary["completed"]:
+        assert p.returncode == 0, p.stderr
+        assert "phi n/a deg" in p.stdout, p.stdout
+    else:
+        line = assert_clear_failure(p, summary["stopped_in"], "partial results written")
+        assert p.returncode == 1, line
+
+
+@pytest.mark.parametrize("key, fmu", [("x0", "controller"), ("y_dot0", "plant")])
+def test_a_run_stopped_at_its_first_step_writes_its_initial_row_and_the_reason(fmus: Path, tmp_path: Path,
+                                                                              key: str, fmu: str) -> None:
+    """x0 = 1e308 makes the controller's initial commands NaN (it answers fmi2Error at t=0);
+    y_dot0 = 1e308 makes the plant's first fmi2DoStep non-finite (fmi2Error). Either way: exit
+    1, one line naming the FMU and t=0, results.csv with the initial row only, summary.json with
+    completed=false, the FMU, the time and the reason, and no verdict on a fault never reached."""
+    sc = _paper_with(tmp_path, key, "1e308")
+    out = tmp_path / "out"
+    p = cosim("run", "--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu",
+              "--scenario", sc, "--out", out)
+    line = assert_clear_failure(p, f"stopped in {fmu} at t=0 s", "fmi2Error", str(out))
+    assert p.returncode == 1, line
+    rows = _csv_rows(out / "results.csv")
+    assert len(rows) == 1 and float(rows[0]["time"]) == 0.0, rows
+    assert float(rows[0][f"plant.{key[:-1]}"]) == 1e308
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["completed"], s["stopped_in"], s["t_end_s"], s["steps"]) == (False, fmu, 0.0, 0)
+    assert s["stop_reason"].startswith(f"stopped in {fmu} at t=0 s after 0 of 15000 steps: {fmu}: fmi2")
+    assert {k: s["checks"][k] for k in ("pre_fault_within_tolerance", "detected_within_deadline",
+                                        "isolated_correct_thruster", "recovered_within_tolerance")} == \
+        dict.fromkeys(("pre_fault_within_tolerance", "detected_within_deadline", "isolated_correct_thruster",
+                       "recovered_within_tolerance"))
+    assert s["stop_reason"] in (out / "report.md").read_text()
+
+
+def test_summary_of_non_finite_values_is_json_with_known_failures_kept() -> None:
+    """summarize() on a recorded run whose yaw is 1e308 rad (inf in degrees) and whose x misses
+    the set point by 0.5 m: the yaw figures are null, the window still fails on x (a known error
+    beyond tolerance is a verdict), and the summary is strict JSON (no NaN/Infinity)."""
+    import numpy as np
+
+    from cosim.master import RunResult
+    from cosim.results import summarize
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario()
+    t = np.arange(0.0, 150.0 + 0.5, 1.0)
+    cols = {"plant.x": np.full_like(t, sc.x_ref + 0.5), "plant.y": np.full_like(t, sc.y_ref),
+            "plant.phi": np.full_like(t, 1e308)}
+    r = RunResult(t, cols, len(t) - 1, len(t) - 1, "gauss-seidel", ["controller", "plant"], 1.0, 0.1)
+    s = summarize(r, sc)
+    assert s["errors_pre_fault"]["x_m"] == pytest.approx(0.5) and s["errors_pre_fault"]["phi_deg"] is None
+    assert s["checks"]["pre_fault_within_tolerance"] is False
+    assert s["checks"]["recovered_within_tolerance"] is False
+    json.dumps(s, allow_nan=False)
+    cols["plant.x"] = np.full_like(t, sc.x_ref)       # x and y on the set point, yaw unknown: undecided
+    assert summarize(r, sc)["checks"]["pre_fault_within_tolerance"] is None
