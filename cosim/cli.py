@@ -293,6 +293,19 @@ def _configure_engine(p: argparse.ArgumentParser) -> Runner:
 
 def _engine(a: argparse.Namespace) -> int:
     from .engines import DEFAULT_RECORD, run_engine
+    from .scenario import MAX_STEPS
+
+    step = a.step
+    if step is None:
+        from .ssp import read_ssp
+        step = read_ssp(a.ssp).step_size  # None: the engine refuses it with its own message
+    if step and not a.stop / step <= MAX_STEPS * (1 + 1e-9):
+        # the drivers compute round(stop / step) (an OverflowError for --stop 1e308) and fmpy's
+        # simulate_ssp would step for ever: the same limit as a scenario's horizon
+        n = a.stop / step
+        count = f"{n:.3g}" if math.isfinite(n) else "more than 1.8e+308"
+        raise ScenarioError(f"--stop {a.stop:g} s needs {count} steps of {step:g} s"
+                            f"{'' if a.step else ' (the SSP step annotation)'}; the limit is {MAX_STEPS}")
     cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD, csv_out=a.output)
     t_det = cols.get("controller.t_detect")
     iso = cols.get("controller.fault_thruster")

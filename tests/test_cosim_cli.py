@@ -201,3 +201,24 @@ def test_an_output_that_cannot_be_written_is_one_line_and_exit_1(tmp_path: Path)
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("rov-cosim: error:") and str(blocker) in lines[0]
+
+
+@needs_fmus
+@pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
+@pytest.mark.parametrize("args, words", [(["--stop", "1e308"], ["more than 1.8e+308 steps", "SSP step annotation"]),
+                                         (["--stop", "1", "--step", "1e-300"], ["1e+300 steps of 1e-300 s"])])
+def test_engine_horizon_beyond_the_step_limit_is_a_usage_error(tmp_path: Path, engine: str, args: list[str],
+                                                               words: list[str]) -> None:
+    """The engine drivers took round(stop / step) (OverflowError in the child for --stop 1e308)
+    and fmpy's simulate_ssp would have stepped for ever: refused like a scenario's horizon,
+    before any engine starts."""
+    ssp = tmp_path / "rov_system.ssp"
+    assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(ssp)).returncode == 0
+    out = tmp_path / "e.csv"
+    p = cli("engine", engine, str(ssp), *args, "-o", str(out), timeout=60)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("rov-cosim: error: --stop") and "limit is 1000000" in lines[0]
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert not out.exists()
