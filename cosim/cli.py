@@ -154,8 +154,9 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--stop", type=_positive, metavar="S", help="stop time in s (default: the scenario's)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
-    p.add_argument("--backend", default="python", metavar="NAME",
-                   help="stepping loop: python (default) or compiled (cosim.fastloop, if a C compiler is there)")
+    p.add_argument("--backend", default="auto", metavar="NAME",
+                   help="stepping loop: auto (default: the compiled loop of cosim.fastloop where a C compiler "
+                   "is there, else python), compiled, or python; all give bit-identical results")
     p.add_argument("--debug-logging", action="store_true",
                    help="switch the FMUs' own logging on (every FMI call; shown with -vv)")
     return _run

@@ -185,7 +185,17 @@ class PythonBackend(SteppingBackend):
         return StepOutcome(n, failed_op=k, status=status)
 
 
-BACKENDS: dict[str, Callable[[], SteppingBackend]] = {"python": PythonBackend}
+def _compiled_backend() -> SteppingBackend:
+    """The compiled C loop of cosim.fastloop (imported lazily: it imports this module). It runs the
+    same fmi2 calls in the same order as PythonBackend, bit-identically, and hands a plan it cannot
+    run (a Python component, no C compiler) to a PythonBackend of its own."""
+    from .fastloop import CompiledBackend
+    return CompiledBackend()
+
+
+# "auto" is the default: the compiled loop where it can run, else the Python loop (same results).
+BACKENDS: dict[str, Callable[[], SteppingBackend]] = {
+    "python": PythonBackend, "compiled": _compiled_backend, "auto": _compiled_backend}
 
 
 def register_backend(name: str, factory: Callable[[], SteppingBackend]) -> None:
@@ -270,7 +280,7 @@ class Master:
 
     def __init__(self, components: Sequence[Component], connections: Sequence[Connection],
                  exchange: Exchange = "gauss-seidel", order: Sequence[str] | None = None,
-                 record: dict[str, list[str]] | None = None, backend: str | SteppingBackend = "python") -> None:
+                 record: dict[str, list[str]] | None = None, backend: str | SteppingBackend = "auto") -> None:
         if exchange not in EXCHANGES:
             raise CosimError(f"exchange must be one of {', '.join(EXCHANGES)}, not {exchange!r}")
         self.components = {c.name: c for c in components}
@@ -284,8 +294,7 @@ class Master:
         self._check_connections()
         self.record = self._default_record(record)
         if isinstance(backend, str) and backend not in BACKENDS:
-            raise CosimError(f"no stepping backend {backend!r} (have {', '.join(sorted(BACKENDS))}; "
-                             "'compiled' registers itself when cosim.fastloop is imported)")
+            raise CosimError(f"no stepping backend {backend!r} (have {', '.join(sorted(BACKENDS))})")
         self.backend = BACKENDS[backend]() if isinstance(backend, str) else backend
 
     # ------------------------------------------------------------------ checks and layout

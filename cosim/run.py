@@ -70,7 +70,7 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
              plant_factory: Callable[[], Component] | None = None,
              controller_factory: Callable[[], Component] | None = None,
              validate: bool = True, progress: Callable[[int, int], None] | None = None,
-             backend: str = "python", record: dict[str, list[str]] | None = None,
+             backend: str = "auto", record: dict[str, list[str]] | None = None,
              logging_on: bool = False) -> RunResult:
     """Load both components, run the scenario, close them (always), return what was recorded.
 
@@ -131,7 +131,7 @@ def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, pl
 
 
 def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool = True,
-                        progress: Callable[[int, int], None] | None = None, backend: str = "python",
+                        progress: Callable[[int, int], None] | None = None, backend: str = "auto",
                         exchange: str | None = None, logging_on: bool = False) -> RunResult:
     """Run the system of an SSP archive: its components, connections and bound parameter values.
 

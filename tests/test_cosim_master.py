@@ -263,7 +263,7 @@ def test_variables_by_name() -> None:
 def test_python_backend_loop_is_unrolled_native_calls() -> None:
     ctrl = LawController(law)
     with FMUComponent(PLANT_FMU, "plant") as plant, ctrl:
-        m = Master([ctrl, plant], ROV_CONNECTIONS, order=["controller", "plant"])
+        m = Master([ctrl, plant], ROV_CONNECTIONS, order=["controller", "plant"], backend="python")
         m.run(0.1, 0.01)
         src = m.backend.source  # type: ignore[attr-defined]
     assert isinstance(m.backend, PythonBackend)
@@ -287,7 +287,7 @@ def _probe_run(conns: list[Connection]):
     conns = conns + [Connection("plant", "phi", "controller", "phi")] + \
         [c for c in ROV_CONNECTIONS if c.src == "controller"]
     with FMUComponent(PLANT_FMU, "plant") as plant, ctrl:
-        m = Master([ctrl, plant], conns, order=["controller", "plant"])
+        m = Master([ctrl, plant], conns, order=["controller", "plant"], backend="python")
         r = m.run(0.5, 0.01, 0.0, {"plant": {"x0": 0.5, "y0": -0.25}})
         functions = {op.function for op in m.backend.plan.ops}  # type: ignore[attr-defined]
     assert r.completed

@@ -90,3 +90,12 @@ def test_fmu_failure_stops_both_loops_at_the_same_step_with_the_same_record(fmus
     assert "fmi2Error" in str(res.error)
     for key in ref.columns:
         assert np.array_equal(ref[key], res[key]), key
+
+
+def test_master_steps_fmus_through_the_compiled_loop_by_default(fmus) -> None:
+    """The speed users get from `rov-cosim run` without options: "auto" is the compiled loop."""
+    with FMUComponent(fmus[0], PLANT) as p, FMUComponent(fmus[1], CONTROLLER) as c:
+        m = Master([p, c], ROV_CONNECTIONS, order=[CONTROLLER, PLANT])
+        r = m.run(1.0, 0.01, parameters=PARAMS)
+    assert r.completed
+    assert m.backend.active == "compiled"
