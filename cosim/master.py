@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import math
 import time as _time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -414,6 +415,8 @@ class Master:
         if not step_size > 0:
             raise CosimError(f"step size must be > 0, not {step_size}")
         steps = (stop_time - start_time) / step_size
+        if not math.isfinite(steps):
+            raise CosimError(f"(stop - start) / step = ({stop_time:g} - {start_time:g}) / {step_size:g} is not finite")
         n_steps = int(round(steps))
         if n_steps < 1 or abs(steps - n_steps) > 1e-9 * max(1.0, steps):
             raise CosimError(f"(stop - start) = {stop_time - start_time:g} s is not a positive whole number "

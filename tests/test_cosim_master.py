@@ -346,3 +346,13 @@ def test_fmu_messages_arrive_unescaped(caplog: pytest.LogCaptureFixture) -> None
         pass
     texts = [r.getMessage() for r in caplog.records if r.name == "cosim.fmu.p#1 100%"]
     assert any("instance 'p#1 100%'" in t for t in texts), texts
+
+
+@pytest.mark.parametrize("stop", [float("inf"), float("nan"), 1e308])
+def test_a_horizon_that_is_no_number_of_steps_is_a_cosim_error(stop: float) -> None:
+    """Library callers skip the scenario validation: the master itself refuses, before any buffer."""
+    ctrl = LawController(law)
+    with FMUComponent(PLANT_FMU, "plant") as plant, ctrl:
+        m = Master([ctrl, plant], ROV_CONNECTIONS, order=["controller", "plant"])
+        with pytest.raises(CosimError):
+            m.run(stop, 1e-300 if stop == 1e308 else 0.01)
