@@ -42,6 +42,13 @@ def fmu_path(model: str) -> Path:
     return p
 
 
+def private_fmu_copies(directory: Path) -> tuple[Path, Path]:
+    """(ROVPlant.fmu, ROVController.fmu) copied into ``directory``: other work may rebuild build/
+    while the tests run."""
+    plant, ctrl = (Path(shutil.copy(fmu_path(m), directory / f"{m}.fmu")) for m in ("ROVPlant", "ROVController"))
+    return plant, ctrl
+
+
 def is_sanitized(so: Path) -> bool:
     """The binary links the ASan runtime (fmus/build.py --sanitize)."""
     out = subprocess.run(["ldd", str(so)], capture_output=True, text=True).stdout

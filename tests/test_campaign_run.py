@@ -7,8 +7,6 @@ A short campaign (40 s horizon) keeps this quick; the shipped 200-run campaign i
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -16,12 +14,12 @@ import time
 from pathlib import Path
 
 import pytest
+from fmi_support import private_fmu_copies
 
 from cosim.campaign import SHIPPED_CAMPAIGN, draw_run, load_campaign
 from cosim.campaign_cli import CampaignAbort, run_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
-FMU_DIR = Path(os.environ.get("ROV_FMU_DIR", ROOT / "build"))
 
 
 def campaign_text(fmus: tuple[Path, Path], runs: int) -> str:
@@ -38,14 +36,7 @@ def campaign_text(fmus: tuple[Path, Path], runs: int) -> str:
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A private copy: other work may rebuild build/ while the tests run."""
-    d = tmp_path_factory.mktemp("fmus")
-    out = []
-    for name in ("ROVPlant.fmu", "ROVController.fmu"):
-        src = FMU_DIR / name
-        assert src.is_file(), f"{src} missing: build with .venv/bin/python fmus/build.py --out build"
-        out.append(Path(shutil.copy(src, d / name)))
-    return out[0], out[1]
+    return private_fmu_copies(tmp_path_factory.mktemp("fmus"))
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:

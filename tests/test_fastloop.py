@@ -7,20 +7,17 @@ failure in the middle of a run must stop both loops at the same step with the sa
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fmi_support import private_fmu_copies
 
 from cosim.fastloop import CompiledBackend, available, library_path
 from cosim.fmu import FMUComponent
 from cosim.master import Master, PythonBackend
 from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
-ROOT = Path(__file__).resolve().parents[1]
-FMU_DIR = Path(os.environ.get("ROV_FMU_DIR", ROOT / "build"))
 
 PARAMS = {PLANT: {"fault_thruster": 2, "fault_type": 1, "fault_time": 20.0, "fault_value": 2000.0,
                   "p1": 3300.0, "p2": 887.7, "Vcx": 0.1, "Vcy": 0.1},
@@ -29,14 +26,7 @@ PARAMS = {PLANT: {"fault_thruster": 2, "fault_type": 1, "fault_time": 20.0, "fau
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """A private copy: other work may rebuild build/ while the tests run."""
-    d = tmp_path_factory.mktemp("fmus")
-    out = []
-    for name in ("ROVPlant.fmu", "ROVController.fmu"):
-        src = FMU_DIR / name
-        assert src.is_file(), f"{src} missing: build with .venv/bin/python fmus/build.py --out build"
-        out.append(Path(shutil.copy(src, d / name)))
-    return out[0], out[1]
+    return private_fmu_copies(tmp_path_factory.mktemp("fmus"))
 
 
 def run(fmus: tuple[Path, Path], backend, exchange: str, stop: float = 30.0, h: float = 0.01,
