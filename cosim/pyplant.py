@@ -20,7 +20,7 @@ __all__ = ["PythonPlant", "NOMINAL"]
 # DESIGN §3 "derived, not from the paper"
 NOMINAL: dict[str, float] = {"p1": 3000.0, "p2": 807.0, "p3": 1345.0, "p4": 10.8, "p5": 923.0, "p6": 1000.0,
                              "p7": 738.0, "p8": 336.0, "p9": 50.0}
-_PARAMS: dict[str, float | int] = {**NOMINAL, "Vcx": 0.1, "Vcy": 0.1, "d_a": 0.919, "T_max": 3000.0,
+_PARAMS: dict[str, float | int] = {**NOMINAL, "Vcx": 0.1, "Vcy": 0.1, "d_a": 1.3 * math.sin(math.pi / 4), "T_max": 3000.0,
                                    "x0": 0.0, "y0": 0.0, "phi0": 0.0, "x_dot0": 0.0, "y_dot0": 0.0, "phi_dot0": 0.0,
                                    "fault_thruster": 0, "fault_type": 0, "fault_time": 0.0, "fault_value": 0.0,
                                    "fault_tau": 1.0}

@@ -60,12 +60,9 @@ def test_fmu_start_values_are_the_core_defaults(core_defaults: dict[str, float])
 
 def test_controller_nominal_model_is_the_plant_default(core_defaults: dict[str, float]) -> None:
     """DESIGN.md section 3: the plant's default parameters are the nominal ones the controller is
-    designed with (the scenarios perturb the plant from there).  d_a is left out: the plant declares
-    the rounded 0.919 m where the controller uses (0.8 + 0.5) sin(pi/4) = 0.91924 m, 2.6e-4 apart
-    relative (reported; cosim's Python plant mirrors the plant's 0.919)."""
+    designed with (the scenarios perturb the plant from there), d_a = (0.8 + 0.5) sin(pi/4) included."""
     with (ROOT / "fmus" / "ROVPlant" / "variables.toml").open("rb") as f:
         plant = {v["name"]: v.get("start") for v in tomllib.load(f)["variable"]}
-    shared = [f"p{i}" for i in range(1, 10)] + ["Vcx", "Vcy", "T_max"]
+    shared = [f"p{i}" for i in range(1, 10)] + ["Vcx", "Vcy", "d_a", "T_max"]
     differ = {n: (plant[n], core_defaults[n]) for n in shared if float(plant[n]) != core_defaults[n]}
     assert not differ, f"plant start value vs controller nominal: {differ}"
-    assert plant["d_a"] == pytest.approx(core_defaults["d_a"], rel=3e-4)
