@@ -205,7 +205,7 @@ def _run(a: argparse.Namespace) -> int:
     for e in (pre, s.get("errors_recovered")):
         if e and any(e[k] is not None for k in ("x_m", "y_m", "phi_deg")):
             lines.append(f"  max error {e['window_s'][0]:g}-{e['window_s'][1]:g} s: x {_num(e['x_m'], '.2e')} m, "
-                         f"y {_num(e['y_m'], '.2e')} m, phi {_num(e['phi_deg'], '.3f')} deg")
+                         f"y {_num(e['y_m'], '.2e')} m, phi {_num(e['phi_deg'], '.2e')} deg")
     lines.append(f"  peak thrust {_num(s['peak_thrust_N'], '.0f')} N; results in {out}/ (report.md)")
     print("\n".join(lines))
     return EXIT_OK
