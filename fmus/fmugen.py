@@ -100,35 +100,30 @@ def model_description(spec: ModelSpec, source_files: list[str]) -> str:
         for name in source_files:
             ET.SubElement(sf, "File", {"name": name})
 
-    if spec.model_exchange is not None:
-        me = spec.model_exchange
-        el = ET.SubElement(root, "ModelExchange", {
+    def interface(tag: str, section: dict, own: dict[str, str]) -> None:
+        """ModelExchange / CoSimulation element: the attributes both share, the interface's own ones."""
+        el = ET.SubElement(root, tag, {
             "modelIdentifier": spec.model_identifier,
             "needsExecutionTool": "false",
-            "completedIntegratorStepNotNeeded": "true",
+            **own,
             "canBeInstantiatedOnlyOncePerProcess": "false",
             "canNotUseMemoryManagementFunctions": "false",
-            "canGetAndSetFMUstate": _fmt(bool(me.get("canGetAndSetFMUstate", True))),
-            "canSerializeFMUstate": _fmt(bool(me.get("canSerializeFMUstate", True))),
+            "canGetAndSetFMUstate": _fmt(bool(section.get("canGetAndSetFMUstate", True))),
+            "canSerializeFMUstate": _fmt(bool(section.get("canSerializeFMUstate", True))),
             "providesDirectionalDerivative": "false",
         })
         add_sources(el)
+
+    if spec.model_exchange is not None:
+        interface("ModelExchange", spec.model_exchange, {"completedIntegratorStepNotNeeded": "true"})
     if spec.cosimulation is not None:
         cs = spec.cosimulation
-        el = ET.SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.model_identifier,
-            "needsExecutionTool": "false",
+        interface("CoSimulation", cs, {
             "canHandleVariableCommunicationStepSize": _fmt(bool(cs.get("canHandleVariableCommunicationStepSize", True))),
             "canInterpolateInputs": "false",
             "maxOutputDerivativeOrder": "0",
             "canRunAsynchronuously": "false",
-            "canBeInstantiatedOnlyOncePerProcess": "false",
-            "canNotUseMemoryManagementFunctions": "false",
-            "canGetAndSetFMUstate": _fmt(bool(cs.get("canGetAndSetFMUstate", True))),
-            "canSerializeFMUstate": _fmt(bool(cs.get("canSerializeFMUstate", True))),
-            "providesDirectionalDerivative": "false",
         })
-        add_sources(el)
 
     units = _units(spec)
     if units:
