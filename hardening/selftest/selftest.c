@@ -247,14 +247,30 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
     return fmi2OK;
 }
 
+/* A state this FMU could have reached itself: the limits fmi2SetReal and fmi2DoStep enforce, and a
+ * Boolean that is fmi2True or fmi2False.  Deserialized bytes come from anywhere, so they are held to
+ * the same rules before they can become the instance's state. */
+static const char *snap_invalid(const snap *p)
+{
+    if (p->state < 0 || p->state > 3)
+        return "not a state of this FMU";
+    if (p->b != fmi2False && p->b != fmi2True)
+        return "Boolean b is neither fmi2True nor fmi2False";
+    if (!isfinite(p->t) || !isfinite(p->y) || !isfinite(p->u) || !isfinite(p->k) || fabs(p->u) > 1e6 ||
+        fabs(p->k) > 1e6)
+        return "t, y not finite or u, k not finite or beyond 1e6";
+    return NULL;
+}
+
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     CHECK_INST(c);
     if (s == NULL)
         return err(i, "NULL");
     const snap *p = s;
-    if (p->state < 0 || p->state > 3)
-        return err(i, "not a state of this FMU");
+    const char *why = snap_invalid(p);
+    if (why != NULL)
+        return err(i, why);
     i->t = p->t, i->u = p->u, i->y = p->y, i->k = p->k, i->n = p->n, i->b = p->b, i->state = p->state;
     return fmi2OK;
 }
@@ -292,10 +308,15 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n
     CHECK_INST(c);
     if (s == NULL || b == NULL || n != sizeof(snap))
         return err(i, "NULL or wrong size");
+    snap tmp;
+    memcpy(&tmp, b, n);
+    const char *why = snap_invalid(&tmp);
+    if (why != NULL)
+        return err(i, why);
     snap *p = i->cb.allocateMemory(1, n);
     if (p == NULL)
         return err(i, "out of memory");
-    memcpy(p, b, n);
+    *p = tmp;
     *s = p;
     return fmi2OK;
 }
