@@ -1,6 +1,7 @@
 /*
  * ROV plant of Corradini, Monteriu, Orlando, Pettinari: eq. (1) dynamics, eq. (2) thruster map,
- * faults (11)/(12), command saturation and a fixed-step RK4 integrator.  See rov_plant.h.
+ * faults (11)/(12), command saturation, a fixed-step RK4 integrator and the position sensor.
+ * See rov_plant.h.
  *
  * Everything here is reentrant: no globals, no allocation; the only state is the rov_plant struct
  * the caller owns.  rov_plant_step is in the co-simulation hot path, so the per-step invariants
@@ -66,6 +67,22 @@ void rov_plant_default_params(rov_plant_params *par)
     par->fault_value = 0.0;
     par->fault_tau = 1.0;
     par->h_max = 1e-3;
+    /* sensor off: measured = true, so every result without noise is what it was before the sensor */
+    for (i = 0; i < ROV_SENSOR_NCH; ++i) {
+        par->sensor.sigma[i] = 0.0;
+        par->sensor.bias[i] = 0.0;
+    }
+    par->sensor.seed = 1;
+    par->sensor.period = 0.01; /* 100 Hz, the design point's sensor rate (DESIGN.md section 7) */
+}
+
+int rov_sensor_on(const rov_sensor_params *s)
+{
+    int c;
+    for (c = 0; c < ROV_SENSOR_NCH; ++c)
+        if (s->sigma[c] > 0.0)
+            return 1;
+    return 0;
 }
 
 static int fault_configured(const rov_plant_params *par)
@@ -91,7 +108,13 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
         {"phi_dot0", par->z0[5], 0}, {"fault_time", par->fault_time, 0},
         {"fault_value", par->fault_value, 0}, {"fault_tau", par->fault_tau, 0},
         {"h_max", par->h_max, 1},
+        {"sensor_sigma_x", par->sensor.sigma[0], 0}, {"sensor_sigma_y", par->sensor.sigma[1], 0},
+        {"sensor_sigma_phi", par->sensor.sigma[2], 0}, {"sensor_bias_x", par->sensor.bias[0], 0},
+        {"sensor_bias_y", par->sensor.bias[1], 0}, {"sensor_bias_phi", par->sensor.bias[2], 0},
+        {"sensor_period", par->sensor.period, 0},
     };
+    static const char *const sigma_names[ROV_SENSOR_NCH] = {"sensor_sigma_x", "sensor_sigma_y",
+                                                            "sensor_sigma_phi"};
     size_t i;
 
     if (msg == NULL)
@@ -141,7 +164,121 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
                  par->fault_value, par->T_max);
         return -1;
     }
+    for (i = 0; i < ROV_SENSOR_NCH; ++i) {
+        if (!(par->sensor.sigma[i] >= 0.0)) {
+            snprintf(msg, msg_len, "%s = %.15g must be >= 0 (a standard deviation)", sigma_names[i],
+                     par->sensor.sigma[i]);
+            return -1;
+        }
+    }
+    if (par->sensor.seed < 0) {
+        snprintf(msg, msg_len, "sensor_seed = %d must be >= 0", par->sensor.seed);
+        return -1;
+    }
+    /* every sample instant inside a step splits it: the same bound as h_max keeps a step of up
+     * to 10 ms within ROV_PLANT_MAX_SUBSTEPS */
+    if (rov_sensor_on(&par->sensor) && !(par->sensor.period >= ROV_SENSOR_PERIOD_MIN)) {
+        snprintf(msg, msg_len,
+                 "sensor_period = %.15g s must be >= %g s while a sensor_sigma is > 0 (every sample "
+                 "instant splits the integration; a step would need more than %g sub-steps)",
+                 par->sensor.period, ROV_SENSOR_PERIOD_MIN, ROV_PLANT_MAX_SUBSTEPS);
+        return -1;
+    }
     return 0;
+}
+
+/* ---- sensor ----------------------------------------------------------------------------------- */
+
+/* SplitMix64's output function (Steele, Lea, Flood, OOPSLA 2014; Vigna's constants): a bijection of
+ * the 64-bit words whose outputs for the counter sequence n G pass BigCrush. */
+static uint64_t mix64(uint64_t x)
+{
+    x = (x ^ (x >> 30)) * UINT64_C(0xbf58476d1ce4e5b9);
+    x = (x ^ (x >> 27)) * UINT64_C(0x94d049bb133111eb);
+    return x ^ (x >> 31);
+}
+
+#define ROV_SENSOR_GAMMA UINT64_C(0x9e3779b97f4a7c15) /* 2^64 / golden ratio, odd */
+
+double rov_sensor_normal(uint32_t seed, uint64_t k, unsigned channel)
+{
+    /* The key is a bijection of the seed, so two seeds never share a key.  The inner mix64 is
+     * SplitMix64's stream at counter 8k + 2c + j (one word per (k, c, j), never reused); the outer
+     * round keyed by the seed makes the streams of two seeds unrelated rather than shifted copies,
+     * which one round with key + counter would give. */
+    const uint64_t key = mix64(((uint64_t)seed + 1u) * ROV_SENSOR_GAMMA);
+    const uint64_t ctr = 8u * k + 2u * (uint64_t)channel;
+    const uint64_t w0 = mix64(key + mix64((ctr + 1u) * ROV_SENSOR_GAMMA));
+    const uint64_t w1 = mix64(key + mix64((ctr + 2u) * ROV_SENSOR_GAMMA));
+    /* 53-bit uniforms; u1 excludes 0 so that the logarithm is finite */
+    const double u1 = ((double)(w0 >> 11) + 1.0) * (1.0 / 9007199254740992.0);
+    const double u2 = (double)(w1 >> 11) * (1.0 / 9007199254740992.0);
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * M_PI * u2);
+}
+
+/* Relative slack of the sample-index rule: the FMI layer's tolerance for a communication point. */
+#define ROV_SENSOR_SLACK 1e-9
+/* Upper bound of the slack in periods: no t further than this from an instant is counted as it. */
+#define ROV_SENSOR_SLACK_MAX 1e-3
+
+double rov_sensor_index(double t, double t_start, double period, int *on)
+{
+    /* t is the importer's communication point (or a solver's event time), usually a sum or
+     * product of decimal step sizes: 0.1 may arrive as 0.09999999999999999, whose quotient by 0.01
+     * floors to 9.  Its rounding is relative to |t|, hence a slack relative to |t| in periods;
+     * capped, so that with a tiny period at a large t no time far from an instant is taken for it. */
+    const double r = (t - t_start) / period;
+    const double slack = fmin(ROV_SENSOR_SLACK * fmax(1.0, fabs(t) / period), ROV_SENSOR_SLACK_MAX);
+    const double k = floor(r + slack);
+    if (on != NULL)
+        *on = fabs(r - k) <= slack;
+    return k < 0.0 ? -1.0 : k;
+}
+
+double rov_sensor_time(double t_start, double period, double k)
+{
+    return t_start + k * period;
+}
+
+/* Hold sample k, taken now from m->z (which must be z(t_k)). */
+static void take_sample(rov_plant *m, double k)
+{
+    const rov_sensor_params *s = &m->par.sensor;
+    int c;
+    m->sensor_k = k;
+    for (c = 0; c < ROV_SENSOR_NCH; ++c)
+        m->meas[c] = m->z[c]
+                     + (s->bias[c] + s->sigma[c] * rov_sensor_normal((uint32_t)s->seed, (uint64_t)k,
+                                                                     (unsigned)c));
+}
+
+void rov_plant_measured(const rov_plant *m, double meas[ROV_SENSOR_NCH])
+{
+    const rov_sensor_params *s = &m->par.sensor;
+    int c;
+    for (c = 0; c < ROV_SENSOR_NCH; ++c) {
+        if (rov_sensor_on(s))
+            meas[c] = m->meas[c];
+        else
+            /* bias 0 hands out z itself: z + 0.0 would turn a -0.0 into +0.0 */
+            meas[c] = s->bias[c] != 0.0 ? m->z[c] + s->bias[c] : m->z[c];
+    }
+}
+
+int rov_plant_sensor_event(rov_plant *m, double t, double *t_next)
+{
+    const rov_sensor_params *s = &m->par.sensor;
+    double k;
+    if (!rov_sensor_on(s))
+        return 0;
+    k = rov_sensor_index(t, m->t_start, s->period, NULL);
+    if (!(k <= ROV_SENSOR_MAX_INDEX))
+        return 0; /* past the counter's range (or t = inf): no further samples */
+    if (k > m->sensor_k)
+        take_sample(m, k);
+    /* k = sensor_k after a repeated event at the same t: the next instant is still ahead */
+    *t_next = rov_sensor_time(m->t_start, s->period, fmax(k, m->sensor_k) + 1.0);
+    return 1;
 }
 
 void rov_plant_init(rov_plant *m, const rov_plant_params *par, double t0)
@@ -155,6 +292,9 @@ void rov_plant_init(rov_plant *m, const rov_plant_params *par, double t0)
         m->T_cmd[i] = 0.0;
     m->T_pre = 0.0;
     m->fault_latched = 0;
+    m->t_start = t0;
+    m->sensor_k = -1.0;
+    take_sample(m, 0.0);
 }
 
 static double saturate(double T, double T_max)
@@ -301,16 +441,83 @@ static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
     }
 }
 
-/* The segments of rov_plant_step: t_j strictly inside [t, t + h] splits the step there. */
-double rov_plant_substeps(const rov_plant *m, double h)
+/* RK4 sub-steps of [t, t + len] for the fault logic of integrate(): t_j strictly inside splits it. */
+static double interval_substeps(const rov_plant_params *par, double t, double len)
 {
-    const rov_plant_params *par = &m->par;
-    const double t = m->t;
-    const double t_end = t + h;
+    const double t_end = t + len;
     if (fault_configured(par) && t < par->fault_time && par->fault_time < t_end)
         return n_substeps(par->fault_time - t, par->h_max)
                + n_substeps(t_end - par->fault_time, par->h_max);
-    return n_substeps(h, par->h_max);
+    return n_substeps(len, par->h_max);
+}
+
+/* Integrate z over [t, t + len] with the commands held: t_j strictly inside splits the interval
+ * (healthy up to it, T_j(t_j^-) latched, faulty after), and an interval ending on t_j latches.
+ * *T_pre and *latched carry the fault's latch from interval to interval. */
+static void integrate(const rov_plant_params *par, const rov_consts *c,
+                      const double T_cmd[ROV_PLANT_NT], double t, double len, double z[ROV_PLANT_NZ],
+                      double *T_pre, int *latched)
+{
+    const double t_end = t + len;
+    const int has_fault = fault_configured(par);
+    if (has_fault && t < par->fault_time && par->fault_time < t_end) {
+        /* t_j strictly inside: integrate up to it with the healthy thrusters, latch T_j(t_j^-),
+         * continue with the faulty one; the discontinuity lands on a grid point. */
+        rk4_segment(par, c, T_cmd, 0, *T_pre, t, par->fault_time - t, z);
+        *T_pre = saturate(T_cmd[par->fault_thruster - 1], par->T_max);
+        *latched = 1;
+        rk4_segment(par, c, T_cmd, 1, *T_pre, par->fault_time, t_end - par->fault_time, z);
+    } else {
+        const int faulted = has_fault && t >= par->fault_time;
+        if (faulted && !*latched) {
+            *T_pre = saturate(T_cmd[par->fault_thruster - 1], par->T_max);
+            *latched = 1;
+        }
+        rk4_segment(par, c, T_cmd, faulted, *T_pre, t, len, z);
+        /* An interval ending exactly on t_j: the command held over it is T_j(t_j^-); the next
+         * step's command, set by the master at t_j, is already on the faulty side. */
+        if (has_fault && !*latched && t_end >= par->fault_time) {
+            *T_pre = saturate(T_cmd[par->fault_thruster - 1], par->T_max);
+            *latched = 1;
+        }
+    }
+}
+
+/* The sensor's sample instants of the step [t, t + h]: *first..*last are the indices whose
+ * instants lie strictly inside (none if *first > *last), *k_end the last sample at or before t + h
+ * (-1 if none), *end_on whether t + h is that sample's instant. */
+typedef struct {
+    double first, last, k_end;
+    int end_on;
+} sample_span;
+
+static void samples_of_step(const rov_plant *m, double h, sample_span *sp)
+{
+    const rov_sensor_params *s = &m->par.sensor;
+    const double t_end = m->t + h;
+    sp->first = rov_sensor_index(m->t, m->t_start, s->period, NULL) + 1.0;
+    sp->k_end = rov_sensor_index(t_end, m->t_start, s->period, &sp->end_on);
+    sp->last = sp->end_on ? sp->k_end - 1.0 : sp->k_end;
+}
+
+double rov_plant_substeps(const rov_plant *m, double h)
+{
+    const rov_plant_params *par = &m->par;
+    sample_span sp;
+    double n = 0.0, k, a;
+    if (!rov_sensor_on(&par->sensor))
+        return interval_substeps(par, m->t, h);
+    samples_of_step(m, h, &sp);
+    if (!(sp.last - sp.first < ROV_PLANT_MAX_SUBSTEPS))
+        return sp.last - sp.first + 2.0; /* >= 1 sub-step per segment: over the limit already */
+    a = m->t;
+    for (k = sp.first; k <= sp.last; k += 1.0) {
+        const double tk = rov_sensor_time(m->t_start, par->sensor.period, k);
+        n += interval_substeps(par, a, tk - a);
+        a = tk;
+    }
+    return n + (sp.first <= sp.last ? interval_substeps(par, a, m->t + h - a)
+                                    : interval_substeps(par, m->t, h));
 }
 
 int rov_plant_check_step(const rov_plant *m, double h, char *msg, size_t msg_len)
@@ -322,6 +529,16 @@ int rov_plant_check_step(const rov_plant *m, double h, char *msg, size_t msg_len
         msg[0] = '\0';
     if (!(h > 0.0) || !isfinite(h))
         return 0; /* not a sub-step question: rov_plant_step does its own check of h */
+    if (rov_sensor_on(&m->par.sensor)) {
+        const double k = rov_sensor_index(m->t + h, m->t_start, m->par.sensor.period, NULL);
+        if (!(k <= ROV_SENSOR_MAX_INDEX)) {
+            snprintf(msg, msg_len,
+                     "step to t = %g s needs sensor sample %g of sensor_period = %g s, beyond the "
+                     "sample counter's range (2^53); refused",
+                     m->t + h, k, m->par.sensor.period);
+            return -1;
+        }
+    }
     n = rov_plant_substeps(m, h);
     if (n <= ROV_PLANT_MAX_SUBSTEPS)
         return 0;
@@ -336,10 +553,10 @@ int rov_plant_step(rov_plant *m, double h)
     const rov_plant_params *par = &m->par;
     const double t = m->t;
     const double t_end = t + h;
-    const int has_fault = fault_configured(par);
-    double z[ROV_PLANT_NZ];
+    double z[ROV_PLANT_NZ], z_k[ROV_PLANT_NZ];
     double T_pre = m->T_pre;
     int latched = m->fault_latched;
+    double k_new = -1.0; /* the newest sample of this step, taken from z_k; -1 = none */
     rov_consts c;
     int i;
 
@@ -353,31 +570,46 @@ int rov_plant_step(rov_plant *m, double h)
     for (i = 0; i < ROV_PLANT_NZ; ++i)
         z[i] = m->z[i];
 
-    if (has_fault && t < par->fault_time && par->fault_time < t_end) {
-        /* t_j strictly inside the step: integrate up to it with the healthy thrusters, latch
-         * T_j(t_j^-), continue with the faulty one; the discontinuity lands on a grid point. */
-        rk4_segment(par, &c, m->T_cmd, 0, T_pre, t, par->fault_time - t, z);
-        T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
-        latched = 1;
-        rk4_segment(par, &c, m->T_cmd, 1, T_pre, par->fault_time, t_end - par->fault_time, z);
+    if (!rov_sensor_on(&par->sensor)) {
+        integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched);
     } else {
-        const int faulted = has_fault && t >= par->fault_time;
-        if (faulted && !latched) {
-            T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
-            latched = 1;
+        /* Every sample instant inside the step ends an interval, so z(t_k) is the state the
+         * integration reaches there, not an interpolation; with a communication step that is a
+         * multiple of the period the sub-step grid is then the one of steps of one period.  Only
+         * the last sample is held (its noise depends on k alone, the earlier ones are never seen). */
+        sample_span sp;
+        double a = t, k;
+        samples_of_step(m, h, &sp);
+        for (k = sp.first; k <= sp.last; k += 1.0) {
+            const double tk = rov_sensor_time(m->t_start, par->sensor.period, k);
+            integrate(par, &c, m->T_cmd, a, tk - a, z, &T_pre, &latched);
+            a = tk;
         }
-        rk4_segment(par, &c, m->T_cmd, faulted, T_pre, t, h, z);
-        /* A step ending exactly on t_j: the command held over it is T_j(t_j^-); the next step's
-         * command, set by the master at t_j, is already on the faulty side. */
-        if (has_fault && !latched && t_end >= par->fault_time) {
-            T_pre = saturate(m->T_cmd[par->fault_thruster - 1], par->T_max);
-            latched = 1;
+        if (sp.first <= sp.last) {
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                z_k[i] = z[i];
+            k_new = sp.last;
+            integrate(par, &c, m->T_cmd, a, t_end - a, z, &T_pre, &latched);
+        } else {
+            integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched);
         }
+        if (sp.end_on && sp.k_end >= 0.0) {
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                z_k[i] = z[i];
+            k_new = sp.k_end;
+        }
+        if (k_new <= m->sensor_k)
+            k_new = -1.0; /* already held (a step that starts on an instant repeats none) */
     }
 
     for (i = 0; i < ROV_PLANT_NZ; ++i)
         if (!isfinite(z[i]))
             return -1;
+    if (k_new >= 0.0) {
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            m->z[i] = z_k[i]; /* take_sample reads m->z: the state at t_k */
+        take_sample(m, k_new);
+    }
     for (i = 0; i < ROV_PLANT_NZ; ++i)
         m->z[i] = z[i];
     m->T_pre = T_pre;

@@ -273,19 +273,26 @@ def fmu_cs_runner(fmu_files: ExtractedFmu) -> PlantRun:
     return run
 
 
+class _SensorParams(ctypes.Structure):
+    _fields_ = [("sigma", ctypes.c_double * 3), ("bias", ctypes.c_double * 3), ("seed", ctypes.c_int),
+                ("period", ctypes.c_double)]
+
+
 class _Params(ctypes.Structure):
     _fields_ = ([(f"p{i}", ctypes.c_double) for i in range(1, 10)]
                 + [("Vcx", ctypes.c_double), ("Vcy", ctypes.c_double), ("d_a", ctypes.c_double),
                    ("T_max", ctypes.c_double), ("z0", ctypes.c_double * 6),
                    ("fault_thruster", ctypes.c_int), ("fault_type", ctypes.c_int),
                    ("fault_time", ctypes.c_double), ("fault_value", ctypes.c_double),
-                   ("fault_tau", ctypes.c_double), ("h_max", ctypes.c_double)])
+                   ("fault_tau", ctypes.c_double), ("h_max", ctypes.c_double),
+                   ("sensor", _SensorParams)])
 
 
 class _Plant(ctypes.Structure):
     _fields_ = [("par", _Params), ("t", ctypes.c_double), ("z", ctypes.c_double * 6),
                 ("T_cmd", ctypes.c_double * 4), ("T_pre", ctypes.c_double),
-                ("fault_latched", ctypes.c_int)]
+                ("fault_latched", ctypes.c_int), ("t_start", ctypes.c_double),
+                ("sensor_k", ctypes.c_double), ("meas", ctypes.c_double * 3)]
 
 
 def c_core_runner(tmpdir: Path) -> PlantRun:

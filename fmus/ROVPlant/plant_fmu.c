@@ -27,6 +27,14 @@ static void params_of(const ROVPlant_vars *v, rov_plant_params *par) {
     par->fault_value = v->fault_value;
     par->fault_tau = v->fault_tau;
     par->h_max = v->h_max;
+    par->sensor.sigma[0] = v->sensor_sigma_x;
+    par->sensor.sigma[1] = v->sensor_sigma_y;
+    par->sensor.sigma[2] = v->sensor_sigma_phi;
+    par->sensor.bias[0] = v->sensor_bias_x;
+    par->sensor.bias[1] = v->sensor_bias_y;
+    par->sensor.bias[2] = v->sensor_bias_phi;
+    par->sensor.seed = v->sensor_seed;
+    par->sensor.period = v->sensor_period;
 }
 
 static int plant_check(const void *vars, char *msg, size_t msg_len) {
@@ -45,6 +53,10 @@ static int plant_init(fmu_ctx *ctx, void *model, const void *vars, double t0, ch
     if (v->fault_type != ROV_FAULT_NONE && v->fault_thruster != 0)
         fmu_log_event(ctx, "fault injection: thruster %d, type %d, at t = %g s, value %g N", v->fault_thruster,
                       v->fault_type, v->fault_time, v->fault_value);
+    if (rov_sensor_on(&par.sensor))
+        fmu_log_event(ctx, "sensor: sigma %g m, %g m, %g rad, bias %g m, %g m, %g rad, seed %d, sampled every %g s from t = %g s",
+                      par.sensor.sigma[0], par.sensor.sigma[1], par.sensor.sigma[2], par.sensor.bias[0],
+                      par.sensor.bias[1], par.sensor.bias[2], par.sensor.seed, par.sensor.period, t0);
     return 0;
 }
 
@@ -62,9 +74,13 @@ static void plant_inputs(void *model, const void *vars) {
 static void plant_outputs(const void *model, void *vars, double t) {
     const rov_plant *m = (const rov_plant *)model;
     ROVPlant_vars *v = (ROVPlant_vars *)vars;
-    double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ];
+    double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ], meas[ROV_SENSOR_NCH];
     rov_plant_actual_thrust(m, t, T);
     rov_plant_derivatives(&m->par, m->z, T, dz);
+    rov_plant_measured(m, meas);
+    v->x_meas = meas[0];
+    v->y_meas = meas[1];
+    v->phi_meas = meas[2];
     v->x = m->z[0];
     v->y = m->z[1];
     v->phi = m->z[2];
@@ -136,6 +152,18 @@ int ROVPlant_check_state(const void *model, char *msg, size_t msg_len) {
         snprintf(msg, msg_len, "time %g, T_pre %g or fault latch %d impossible", m->t, m->T_pre, m->fault_latched);
         return -1;
     }
+    /* the sample index goes into the generator as a 64-bit integer: an integer in 0..2^53 */
+    if (!isfinite(m->t_start) || !(m->sensor_k >= 0.0 && m->sensor_k <= ROV_SENSOR_MAX_INDEX) ||
+        m->sensor_k != floor(m->sensor_k)) {
+        snprintf(msg, msg_len, "sensor start time %g or sample index %g impossible", m->t_start, m->sensor_k);
+        return -1;
+    }
+    for (i = 0; i < ROV_SENSOR_NCH; i++) {
+        if (!isfinite(m->meas[i])) {
+            snprintf(msg, msg_len, "held sensor sample %d = %g is not finite", i, m->meas[i]);
+            return -1;
+        }
+    }
     return 0;
 }
 
@@ -165,20 +193,24 @@ static int plant_derivatives(const void *model, double t, double *dx, char *msg,
     return 0;
 }
 
-/* The fault time is a time event: the importer stops there, we latch T_j(t_j^-) of eq. (12). */
+/* Time events: the fault time (the importer stops there, we latch T_j(t_j^-) of eq. (12)) and,
+ * with the sensor on, every sample instant t_k (the states there are z(t_k), sampled and held). */
 static int plant_event_update(fmu_ctx *ctx, void *model, double t, double *t_next) {
     rov_plant *m = (rov_plant *)model;
     const int configured = m->par.fault_type != ROV_FAULT_NONE && m->par.fault_thruster != 0;
     const int was_latched = m->fault_latched;
+    double t_sample = 0.0;
+    const int has_sample = rov_plant_sensor_event(m, t, &t_sample);
     rov_plant_update_fault(m, t);
     if (!was_latched && m->fault_latched)
         fmu_log_event(ctx, "fault of thruster %d (type %d) in effect at t = %.17g s, T_pre = %g N",
                       m->par.fault_thruster, m->par.fault_type, t, m->T_pre);
     if (configured && !m->fault_latched) {
-        *t_next = m->par.fault_time;
+        *t_next = has_sample ? fmin(m->par.fault_time, t_sample) : m->par.fault_time;
         return 1;
     }
-    return 0;
+    if (has_sample) *t_next = t_sample;
+    return has_sample;
 }
 
 const fmu_model FMU_MODEL_SYMBOL = {

@@ -1,7 +1,9 @@
 /*
  * Unit tests of plant_c/rov_plant.c: eq. (1)-(2) against hand-derived values, the redundancy of
  * the thruster map, saturation, faults (11)/(12) and their latching, the exact fault-time split of
- * rov_plant_step, the sub-step count, parameter checks and non-finite detection.
+ * rov_plant_step, the sub-step count, parameter checks and non-finite detection; the sensor: its
+ * counter-based normal generator (moments, normality, independence over 1e5 draws), the
+ * sample-index rule, sampling inside a step and at Model Exchange events.
  * Built and run by tests/test_plant_core.py; prints one line per failed check, exits 1 on failure.
  */
 #include "rov_plant.h"
@@ -9,6 +11,7 @@
 #include <float.h>
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "check.h"
@@ -33,7 +36,8 @@ static int same_state(const rov_plant *a, const rov_plant *b)
     return a->t == b->t && memcmp(a->z, b->z, sizeof a->z) == 0
            && memcmp(a->T_cmd, b->T_cmd, sizeof a->T_cmd) == 0
            && memcmp(&a->T_pre, &b->T_pre, sizeof a->T_pre) == 0
-           && a->fault_latched == b->fault_latched;
+           && a->fault_latched == b->fault_latched && a->t_start == b->t_start
+           && a->sensor_k == b->sensor_k && memcmp(a->meas, b->meas, sizeof a->meas) == 0;
 }
 
 /* Nominal parameters without current or cable moment: z = 0, T = 0 is then an equilibrium. */
@@ -647,6 +651,367 @@ static void test_init(void)
     CHECK(!m.fault_latched, "fresh latch");
 }
 
+/* ---- sensor ----------------------------------------------------------------------------------- */
+
+#define NDRAW 100000 /* per series; every tolerance below is 5 standard errors of this sample size */
+
+static int cmp_double(const void *a, const void *b)
+{
+    const double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Sample correlation of a and b (n values each). */
+static double correlation(const double *a, const double *b, int n)
+{
+    double ma = 0, mb = 0, sab = 0, saa = 0, sbb = 0;
+    int i;
+    for (i = 0; i < n; ++i) {
+        ma += a[i];
+        mb += b[i];
+    }
+    ma /= n;
+    mb /= n;
+    for (i = 0; i < n; ++i) {
+        sab += (a[i] - ma) * (b[i] - mb);
+        saa += (a[i] - ma) * (a[i] - ma);
+        sbb += (b[i] - mb) * (b[i] - mb);
+    }
+    return sab / sqrt(saa * sbb);
+}
+
+/* One series n(seed, k0 .. k0 + NDRAW - 1, c): moments and the Kolmogorov-Smirnov distance to the
+ * standard normal.  Standard errors for N draws of a normal: mean 1/sqrt(N), std 1/sqrt(2N),
+ * skewness sqrt(6/N), excess kurtosis sqrt(24/N), P(|n| > 3) sqrt(p(1-p)/N); the KS bound
+ * sqrt(ln(2/alpha)/2)/sqrt(N) is for alpha = 1e-6. */
+static void check_normal_series(uint32_t seed, uint64_t k0, unsigned c, double *buf)
+{
+    const double N = NDRAW, se = 1.0 / sqrt(N);
+    const double p3 = erfc(3.0 / sqrt(2.0));
+    double mean = 0, m2 = 0, m3 = 0, m4 = 0, tail = 0, d_ks = 0, sd;
+    int i;
+    for (i = 0; i < NDRAW; ++i) {
+        buf[i] = rov_sensor_normal(seed, k0 + (uint64_t)i, c);
+        mean += buf[i];
+        tail += fabs(buf[i]) > 3.0;
+    }
+    mean /= N;
+    for (i = 0; i < NDRAW; ++i) {
+        const double d = buf[i] - mean;
+        m2 += d * d;
+        m3 += d * d * d;
+        m4 += d * d * d * d;
+    }
+    m2 /= N, m3 /= N, m4 /= N;
+    sd = sqrt(m2);
+    CHECK(fabs(mean) < 5 * se, "seed %u c %u: mean %g", seed, c, mean);
+    CHECK(fabs(sd - 1.0) < 5 * se / sqrt(2.0), "seed %u c %u: std %.6f", seed, c, sd);
+    CHECK(fabs(m3 / (m2 * sd)) < 5 * sqrt(6.0 / N), "seed %u c %u: skewness %g", seed, c, m3 / (m2 * sd));
+    CHECK(fabs(m4 / (m2 * m2) - 3.0) < 5 * sqrt(24.0 / N), "seed %u c %u: excess kurtosis %g", seed, c,
+          m4 / (m2 * m2) - 3.0);
+    CHECK(fabs(tail / N - p3) < 5 * sqrt(p3 * (1 - p3) / N), "seed %u c %u: P(|n| > 3) = %g, not %g", seed,
+          c, tail / N, p3);
+    /* normality: the whole distribution, not just four moments */
+    qsort(buf, NDRAW, sizeof buf[0], cmp_double);
+    for (i = 0; i < NDRAW; ++i) {
+        const double F = 0.5 * erfc(-buf[i] / sqrt(2.0));
+        d_ks = fmax(d_ks, fmax((i + 1) / N - F, F - i / N));
+    }
+    CHECK(d_ks < sqrt(log(2.0 / 1e-6) / 2.0) * se, "seed %u c %u: KS distance %g", seed, c, d_ks);
+}
+
+static void test_sensor_generator(void)
+{
+    /* several seeds, the three channels, indices from 0 and from far out: not tuned to one seed */
+    static const uint32_t seeds[] = {0u, 1u, 2u, 12345u, 2147483647u};
+    double *a = malloc(NDRAW * sizeof *a), *b = malloc(NDRAW * sizeof *b);
+    const double tol = 5.0 / sqrt((double)NDRAW);
+    size_t s;
+    unsigned c;
+    int i, differ = 0;
+    if (a == NULL || b == NULL) {
+        CHECK(0, "out of memory");
+        free(a);
+        free(b);
+        return;
+    }
+    for (s = 0; s < sizeof seeds / sizeof seeds[0]; ++s)
+        for (c = 0; c < ROV_SENSOR_NCH; ++c)
+            check_normal_series(seeds[s], s == 4 ? UINT64_C(1) << 52 : 0u, c, a);
+
+    /* independence: neighbouring indices, the channels of one sample, neighbouring seeds; the
+     * squares too, since a shared Box-Muller radius leaves the values uncorrelated */
+    {
+        static const struct {
+            uint32_t seed_b;
+            uint64_t dk;
+            unsigned c_b;
+        } pairs[] = {{1u, 1u, 0}, {1u, 0u, 1}, {1u, 0u, 2}, {2u, 0u, 0}, {0u, 0u, 0}, {2u, 1u, 1}};
+        size_t p;
+        for (p = 0; p < sizeof pairs / sizeof pairs[0]; ++p) {
+            for (i = 0; i < NDRAW; ++i) {
+                a[i] = rov_sensor_normal(1u, (uint64_t)i, 0);
+                b[i] = rov_sensor_normal(pairs[p].seed_b, (uint64_t)i + pairs[p].dk, pairs[p].c_b);
+            }
+            CHECK(fabs(correlation(a, b, NDRAW)) < tol, "n(1, k, 0) vs n(%u, k + %u, %u): correlation %g",
+                  pairs[p].seed_b, (unsigned)pairs[p].dk, pairs[p].c_b, correlation(a, b, NDRAW));
+            for (i = 0; i < NDRAW; ++i) {
+                a[i] *= a[i];
+                b[i] *= b[i];
+            }
+            /* the squares' correlation has the standard error 1/sqrt(N) as well (independent case) */
+            CHECK(fabs(correlation(a, b, NDRAW)) < tol, "n^2(1, k, 0) vs n^2(%u, k + %u, %u): correlation %g",
+                  pairs[p].seed_b, (unsigned)pairs[p].dk, pairs[p].c_b, correlation(a, b, NDRAW));
+        }
+    }
+
+    /* a pure function: same arguments, same bits, in any order; other arguments, other numbers */
+    for (i = 999; i >= 0; --i) {
+        const double v = rov_sensor_normal(3u, (uint64_t)i, 1);
+        CHECK(v == rov_sensor_normal(3u, (uint64_t)i, 1), "n(3, %d, 1) not reproducible", i);
+        differ += v != rov_sensor_normal(4u, (uint64_t)i, 1) && v != rov_sensor_normal(3u, (uint64_t)i, 2)
+                  && v != rov_sensor_normal(3u, (uint64_t)i + 1u, 1);
+        CHECK(isfinite(v) && fabs(v) <= 8.58, "n(3, %d, 1) = %g", i, v);
+    }
+    CHECK(differ == 1000, "%d of 1000 values coincide with another seed, channel or index", 1000 - differ);
+    free(a);
+    free(b);
+}
+
+static void test_sensor_index(void)
+{
+    int on;
+    /* 0.1 and the product 10 * 0.01 as importers compute it are both sample 10 */
+    CHECK(rov_sensor_index(0.1, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1");
+    CHECK(rov_sensor_index(0.09999999999999999, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1 - 1 ulp");
+    CHECK(rov_sensor_index(0.1 + 2e-17, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1 + 1 ulp");
+    CHECK(rov_sensor_index(0.0999, 0.0, 0.01, &on) == 9.0 && !on, "t = 0.0999 is in sample 9");
+    CHECK(rov_sensor_index(0.1049, 0.0, 0.01, &on) == 10.0 && !on, "t = 0.1049");
+    {
+        /* the sum of 0.01 ten thousand times is 100.00000000001425 */
+        double t = 0.0;
+        int i;
+        for (i = 0; i < 10000; ++i)
+            t += 0.01;
+        CHECK(t != 100.0 && rov_sensor_index(t, 0.0, 0.01, &on) == 10000.0 && on, "summed t = %.17g", t);
+        t = 0.0;
+        for (i = 0; i < 1000; ++i)
+            t += 0.003;
+        CHECK(rov_sensor_index(t, 0.0, 0.01, &on) == 300.0 && on, "1000 * 0.003 = %.17g", t);
+    }
+    /* samples count from the start time */
+    CHECK(rov_sensor_index(12.5, 12.5, 0.01, &on) == 0.0 && on, "t = t_start");
+    CHECK(rov_sensor_index(12.53, 12.5, 0.01, &on) == 3.0 && on, "t_start + 3 periods");
+    CHECK(rov_sensor_index(12.4, 12.5, 0.01, &on) == -1.0, "before the start");
+    CHECK(rov_sensor_time(12.5, 0.01, 3.0) == 12.5 + 3.0 * 0.01, "t_k");
+    /* a tiny period at a large time: the slack stays below 1e-3 of a period */
+    CHECK(rov_sensor_index(1.0 + 0.5e-9, 0.0, 1e-9, &on) == floor((1.0 + 0.5e-9) / 1e-9 + 1e-3) && !on,
+          "slack cap");
+}
+
+/* An open-loop plant with motion on every channel. */
+static void moving_plant(rov_plant_params *par)
+{
+    rov_plant_default_params(par);
+    par->z0[3] = 0.2;
+    par->z0[4] = -0.1;
+    par->z0[5] = 0.3;
+}
+
+static void set_thrust(rov_plant *m)
+{
+    m->T_cmd[0] = 500.0; m->T_cmd[1] = -300.0; m->T_cmd[2] = 800.0; m->T_cmd[3] = 200.0;
+}
+
+static void test_sensor_off(void)
+{
+    rov_plant_params par, biased;
+    rov_plant a, b;
+    double meas[ROV_SENSOR_NCH];
+    int k, c;
+    moving_plant(&par);
+    par.z0[2] = -0.0;
+    biased = par;
+    biased.sensor.bias[0] = 0.5;
+    biased.sensor.bias[2] = -0.01;
+    biased.sensor.period = 0.0; /* unused while every sigma is 0 */
+    CHECK(rov_plant_check_params(&biased, NULL, 0) == 0, "period 0 with the sensor off");
+    rov_plant_init(&a, &par, 0.0);
+    rov_plant_init(&b, &biased, 0.0);
+    rov_plant_measured(&a, meas);
+    CHECK(meas[2] == 0.0 && signbit(meas[2]), "bias 0 hands out z itself (-0.0 stays -0.0)");
+    set_thrust(&a);
+    set_thrust(&b);
+    for (k = 0; k < 37; ++k) {
+        rov_plant_step(&a, 0.0037);
+        rov_plant_step(&b, 0.0037);
+        rov_plant_measured(&a, meas);
+        for (c = 0; c < ROV_SENSOR_NCH; ++c)
+            CHECK(meas[c] == a.z[c], "off: measured %d = true", c);
+        rov_plant_measured(&b, meas);
+        for (c = 0; c < ROV_SENSOR_NCH; ++c)
+            CHECK(meas[c] == b.z[c] + biased.sensor.bias[c], "off: measured %d = true + bias, continuously", c);
+    }
+    CHECK(memcmp(a.z, b.z, sizeof a.z) == 0, "the bias does not touch the dynamics");
+}
+
+static void test_sensor_sampling(void)
+{
+    rov_plant_params par, off;
+    rov_plant on, ref, ref2;
+    double meas[ROV_SENSOR_NCH];
+    int k, c;
+    moving_plant(&off);
+    par = off;
+    par.sensor.sigma[0] = 0.02;
+    par.sensor.sigma[1] = 0.05;
+    par.sensor.sigma[2] = 0.002;
+    par.sensor.bias[1] = 0.3;
+    par.sensor.seed = 42;
+    CHECK(rov_plant_check_params(&par, NULL, 0) == 0, "sensor parameters");
+
+    /* sample 0 at the start time */
+    rov_plant_init(&on, &par, 2.0);
+    rov_plant_measured(&on, meas);
+    for (c = 0; c < ROV_SENSOR_NCH; ++c)
+        CHECK(meas[c] == par.z0[c] + (par.sensor.bias[c] + par.sensor.sigma[c] * rov_sensor_normal(42u, 0u, (unsigned)c)),
+              "sample 0 channel %d", c);
+
+    /* a 25 ms step holds sample 2 (t = 2.02), the exact z there: a plant stepped to 2.02 */
+    rov_plant_init(&ref, &off, 2.0);
+    set_thrust(&on);
+    set_thrust(&ref);
+    rov_plant_step(&on, 0.025);
+    rov_plant_step(&ref, 0.01);
+    rov_plant_step(&ref, 0.01);
+    CHECK(on.sensor_k == 2.0, "held sample %g after 25 ms", on.sensor_k);
+    rov_plant_measured(&on, meas);
+    for (c = 0; c < ROV_SENSOR_NCH; ++c)
+        CHECK_CLOSE(meas[c] - ref.z[c], par.sensor.bias[c] + par.sensor.sigma[c] * rov_sensor_normal(42u, 2u, (unsigned)c),
+                    1e-15, "sample 2 = z(t_2) + bias + sigma n(42, 2, c)");
+    /* the split at the sample instants leaves the trajectory that of 10 ms steps */
+    rov_plant_step(&ref, 0.005);
+    CHECK(max_abs_diff(on.z, ref.z, ROV_PLANT_NZ) < 1e-15, "split step vs 10 ms steps: %g",
+          max_abs_diff(on.z, ref.z, ROV_PLANT_NZ));
+    /* the next 5 ms step ends on t_3: sampled at the end */
+    rov_plant_step(&on, 0.005);
+    rov_plant_step(&ref, 0.005);
+    rov_plant_measured(&on, meas);
+    CHECK(on.sensor_k == 3.0, "sample at the end of a step: %g", on.sensor_k);
+    CHECK_CLOSE(meas[0] - ref.z[0], par.sensor.sigma[0] * rov_sensor_normal(42u, 3u, 0), 1e-15, "sample 3");
+
+    /* steps of 1, 2, 5, 10 ms: the same held values at the same sample instants, bit for bit */
+    {
+        static const double hs[] = {0.001, 0.002, 0.005, 0.01};
+        double first[ROV_SENSOR_NCH * 10];
+        size_t i;
+        for (i = 0; i < sizeof hs / sizeof hs[0]; ++i) {
+            const int per = (int)(0.01 / hs[i] + 0.5);
+            rov_plant_init(&ref2, &par, 0.0);
+            set_thrust(&ref2);
+            for (k = 0; k < 10 * per; ++k) {
+                rov_plant_step(&ref2, hs[i]);
+                if ((k + 1) % per == 0) {
+                    rov_plant_measured(&ref2, meas);
+                    for (c = 0; c < ROV_SENSOR_NCH; ++c) {
+                        const int j = ((k + 1) / per - 1) * ROV_SENSOR_NCH + c;
+                        if (i == 0)
+                            first[j] = meas[c];
+                        else
+                            CHECK(meas[c] == first[j], "h = %g, sample %d channel %d: %.17g vs %.17g", hs[i],
+                                  (k + 1) / per, c, meas[c], first[j]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+static void test_sensor_checks(void)
+{
+    rov_plant_params base, par;
+    char msg[300];
+    rov_plant_default_params(&base);
+    base.sensor.sigma[0] = 0.02;
+    par = base; par.sensor.sigma[1] = -0.01;  expect_rejected(&par, "sensor_sigma_y = -0.01 must be >= 0");
+    par = base; par.sensor.sigma[2] = NAN;    expect_rejected(&par, "sensor_sigma_phi = nan must be finite");
+    par = base; par.sensor.sigma[0] = INFINITY; expect_rejected(&par, "sensor_sigma_x = inf must be finite");
+    par = base; par.sensor.bias[0] = -INFINITY; expect_rejected(&par, "sensor_bias_x = -inf must be finite");
+    par = base; par.sensor.seed = -1;         expect_rejected(&par, "sensor_seed = -1 must be >= 0");
+    par = base; par.sensor.period = 0.0;      expect_rejected(&par, "sensor_period = 0 s must be >= 1e-09 s");
+    par = base; par.sensor.period = -0.01;    expect_rejected(&par, "sensor_period = -0.01 s");
+    par = base; par.sensor.period = 1e-10;    expect_rejected(&par, "sensor_period = 1e-10 s");
+    par = base; par.sensor.period = NAN;      expect_rejected(&par, "sensor_period = nan must be finite");
+    par = base; par.sensor.period = ROV_SENSOR_PERIOD_MIN;
+    CHECK(rov_plant_check_params(&par, msg, sizeof msg) == 0, "period 1e-9 rejected: %s", msg);
+    /* the sensor off: the period is not used, but must still be a number */
+    par = base; par.sensor.sigma[0] = 0.0; par.sensor.period = -1.0;
+    CHECK(rov_plant_check_params(&par, msg, sizeof msg) == 0, "unused period checked: %s", msg);
+}
+
+static void test_sensor_substeps(void)
+{
+    rov_plant_params par;
+    rov_plant m, before;
+    char msg[300];
+    rov_plant_default_params(&par);
+    par.sensor.sigma[2] = 1e-3;
+    rov_plant_init(&m, &par, 0.0);
+    /* 25 ms at 10 ms samples: segments of 10, 10 and 5 sub-steps */
+    CHECK(rov_plant_substeps(&m, 0.025) == 25.0, "25 ms: %g", rov_plant_substeps(&m, 0.025));
+    /* 10 ms at 3 ms samples: 3 + 3 + 3 + 1 */
+    m.par.sensor.period = 0.003;
+    CHECK(rov_plant_substeps(&m, 0.01) == 10.0, "3 ms samples: %g", rov_plant_substeps(&m, 0.01));
+    /* the smallest period: a 10 ms step is 1e7 one-sample segments, the limit; 11 ms is over */
+    m.par.sensor.period = ROV_SENSOR_PERIOD_MIN;
+    CHECK(rov_plant_check_step(&m, 0.01, msg, sizeof msg) == 0, "1e7 segments refused: %s", msg);
+    CHECK(rov_plant_check_step(&m, 0.011, msg, sizeof msg) == -1 && strstr(msg, "sub-steps") != NULL,
+          "1.1e7 segments accepted: %s", msg);
+    /* a garbage step is refused at once (no loop over 1e309 samples) */
+    before = m;
+    CHECK(rov_plant_check_step(&m, 1e300, msg, sizeof msg) == -1, "1e300 s accepted");
+    CHECK(rov_plant_step(&m, 1e300) == -2 && same_state(&m, &before), "1e300 s step not refused");
+    /* beyond 2^53 samples the index is no longer exact: refused by name */
+    m.par.sensor.period = 1e-6;
+    CHECK(rov_plant_check_step(&m, 1e10, msg, sizeof msg) == -1 && strstr(msg, "sample counter") != NULL,
+          "index 1e16: %s", msg);
+    /* the fault time and the sample instants split together */
+    par.fault_thruster = 1;
+    par.fault_type = ROV_FAULT_ABRUPT;
+    par.fault_time = 0.0155;
+    rov_plant_init(&m, &par, 0.0);
+    CHECK(rov_plant_substeps(&m, 0.025) == 10.0 + 6.0 + 5.0 + 5.0, "fault + samples: %g",
+          rov_plant_substeps(&m, 0.025));
+}
+
+static void test_sensor_model_exchange(void)
+{
+    rov_plant_params par;
+    rov_plant m;
+    double t_next = -1.0, meas[ROV_SENSOR_NCH];
+    rov_plant_default_params(&par);
+    par.sensor.sigma[0] = 0.02;
+    rov_plant_init(&m, &par, 0.0);
+    CHECK(rov_plant_sensor_event(&m, 0.0, &t_next) == 1 && t_next == 0.01 && m.sensor_k == 0.0,
+          "initial event: next %g", t_next);
+    m.z[0] = 1.25; /* the solver's state at the event */
+    CHECK(rov_plant_sensor_event(&m, 0.01, &t_next) == 1 && m.sensor_k == 1.0 && t_next == 0.02,
+          "event at t_1: k %g, next %g", m.sensor_k, t_next);
+    rov_plant_measured(&m, meas);
+    CHECK(meas[0] == 1.25 + 0.02 * rov_sensor_normal(1u, 1u, 0), "ME sample 1");
+    /* an event iteration repeated at the same time takes no new sample */
+    m.z[0] = 9.0;
+    CHECK(rov_plant_sensor_event(&m, 0.01, &t_next) == 1 && m.sensor_k == 1.0 && t_next == 0.02, "repeat");
+    rov_plant_measured(&m, meas);
+    CHECK(meas[0] == 1.25 + 0.02 * rov_sensor_normal(1u, 1u, 0), "held through the repeat");
+    /* a solver landing one ulp short of t_2 is at t_2 (the CS rule) */
+    CHECK(rov_plant_sensor_event(&m, 0.019999999999999997, &t_next) == 1 && m.sensor_k == 2.0
+              && fabs(t_next - 0.03) < 1e-15,
+          "one ulp short: k %g next %.17g", m.sensor_k, t_next);
+    m.par.sensor.sigma[0] = 0.0;
+    CHECK(rov_plant_sensor_event(&m, 0.03, &t_next) == 0, "no events with the sensor off");
+}
+
 int main(void)
 {
     test_defaults();
@@ -666,5 +1031,12 @@ int main(void)
     test_non_finite();
     test_substep_cap();
     test_h_max_lower_bound();
+    test_sensor_generator();
+    test_sensor_index();
+    test_sensor_off();
+    test_sensor_sampling();
+    test_sensor_checks();
+    test_sensor_substeps();
+    test_sensor_model_exchange();
     return check_summary();
 }
