@@ -26,7 +26,9 @@ _PARAMS: dict[str, float | int] = {**NOMINAL, "Vcx": 0.1, "Vcy": 0.1, "d_a": 1.3
                                    "fault_tau": 1.0}
 _INTS = {"fault_thruster", "fault_type"}
 _STATE = ("x", "y", "phi", "x_dot", "y_dot", "phi_dot")
-_OUTPUTS = _STATE + ("T1_actual", "T2_actual", "T3_actual", "T4_actual", "fault_active")
+# No sensor model here: the measured outputs (ROVPlant's x_meas ... with its sensor off) are the true ones.
+_MEASURED = ("x_meas", "y_meas", "phi_meas")
+_OUTPUTS = _STATE + _MEASURED + ("T1_actual", "T2_actual", "T3_actual", "T4_actual", "fault_active")
 _INPUTS = ("T1", "T2", "T3", "T4")
 _A = math.pi / 4
 
@@ -98,6 +100,8 @@ class PythonPlant(Component):
             return self.T[_INPUTS.index(name)]
         if name in _STATE:
             return self.z[_STATE.index(name)]
+        if name in _MEASURED:
+            return self.z[_MEASURED.index(name)]
         if name == "fault_active":
             j, ftype, tf = int(self.par["fault_thruster"]), int(self.par["fault_type"]), float(self.par["fault_time"])
             return int(1 <= j <= 4 and ftype in (1, 2) and self.t >= tf - 1e-9 * max(1.0, abs(tf)))

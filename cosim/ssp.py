@@ -49,7 +49,7 @@ for _p, _u in NS.items():
 
 # Outputs declared as connectors although nothing is connected to them: what the figures need.
 OBSERVED = {
-    PLANT: ["x_dot", "y_dot", "phi_dot", "T1_actual", "T2_actual", "T3_actual", "T4_actual"],
+    PLANT: ["x", "y", "phi", "x_dot", "y_dot", "phi_dot", "T1_actual", "T2_actual", "T3_actual", "T4_actual"],
     CONTROLLER: ["xi1", "xi2", "xi3", "s1", "s2", "s3", "fault_detected", "fault_thruster", "t_detect",
                  "t_isolate", "fault_estimate"],
 }

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .errors import SystemDescriptionError
 
-__all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "ROV_CONNECTIONS"]
+__all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "MEASURED", "ROV_CONNECTIONS"]
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -54,8 +54,11 @@ class SystemSpec:
         raise SystemDescriptionError(f"no component named {name!r} (have {[c.name for c in self.components]})")
 
 
-# DESIGN §4: measured positions to the controller, commanded thrusts to the plant.
+# DESIGN §4: measured positions to the controller, commanded thrusts to the plant. The plant's
+# measured outputs (its sensor model, issue 9; equal to the true x, y, phi while the sensor is off)
+# feed the controller's x, y, phi; the plant's true x, y, phi are for evaluation only.
+MEASURED = {"x": "x_meas", "y": "y_meas", "phi": "phi_meas"}
 ROV_CONNECTIONS: list[Connection] = (
-    [Connection(PLANT, v, CONTROLLER, v) for v in ("x", "y", "phi")]
+    [Connection(PLANT, MEASURED[v], CONTROLLER, v) for v in ("x", "y", "phi")]
     + [Connection(CONTROLLER, f"T{j}", PLANT, f"T{j}") for j in range(1, 5)]
 )

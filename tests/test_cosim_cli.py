@@ -97,7 +97,7 @@ def test_pack_ssp_then_run_from_it_gives_the_same_run(tmp_path: Path, paper: Pat
     assert p.returncode == 0, p.stderr
     info = cli("info", str(ssp))
     assert info.returncode == 0
-    assert "plant.x -> controller.x" in info.stdout and "controller.T4 -> plant.T4" in info.stdout
+    assert "plant.x_meas -> controller.x" in info.stdout and "controller.T4 -> plant.T4" in info.stdout
     assert "p1 = 3300.0" in info.stdout and "fault_thruster = 2" in info.stdout
     out = tmp_path / "from_ssp"
     q = cli("run", "--ssp", str(ssp), "--out", str(out), "--no-plots")

@@ -78,7 +78,7 @@ def test_description_not_matching_the_fmu_is_rejected(tmp_path: Path) -> None:
     _rewrite_ssd(good, bad, 'endElement="controller" endConnector="phi"', 'endElement="controller" endConnector="psi"')
     with open_ssp(bad) as spec, FMUComponent(spec.component("plant").source, "plant") as p, \
             FMUComponent(spec.component("controller").source, "controller") as c:
-        with pytest.raises(SystemDescriptionError, match=r"plant.phi -> controller.psi: controller has no variable 'psi'"):
+        with pytest.raises(SystemDescriptionError, match=r"plant.phi_meas -> controller.psi: controller has no variable 'psi'"):
             Master([c, p], spec.connections)
     r = subprocess.run([sys.executable, "-m", "cosim", "run", "--ssp", str(bad), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, cwd=ROOT)
