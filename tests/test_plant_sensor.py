@@ -321,3 +321,28 @@ def test_the_system_feeds_the_measured_outputs_to_the_controller() -> None:
     from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
     to_ctrl = {(c.src_var, c.dst_var) for c in ROV_CONNECTIONS if c.src == PLANT and c.dst == CONTROLLER}
     assert to_ctrl == {("x_meas", "x"), ("y_meas", "y"), ("phi_meas", "phi")}
+
+
+def test_the_closed_loop_controller_sees_the_noise_and_the_same_noise_every_time() -> None:
+    """Through the master (ROVPlant.fmu + ROVController.fmu, 10 ms): the sensor off leaves the
+    loop bit for bit as it was without noise parameters; with noise the thrusts change, are the
+    same in a second run and with another exchange backend, and change with the seed."""
+    from cosim.fmu import FMUComponent
+    from cosim.master import Master
+    from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
+
+    def loop(plant_params: dict, backend: str = "auto") -> np.ndarray:
+        with FMUComponent(fmu_path("ROVPlant"), PLANT) as p, FMUComponent(fmu_path("ROVController"), CONTROLLER) as c:
+            m = Master([p, c], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], backend=backend)
+            r = m.run(2.0, 0.01, 0.0, {PLANT: plant_params})
+        assert r.completed
+        return np.column_stack([r[f"controller.T{j}"] for j in range(1, 5)])
+
+    quiet = loop({})
+    assert np.array_equal(loop({"sensor_seed": 5, "sensor_period": 0.02}), quiet)  # off: nothing else matters
+    design = {"sensor_sigma_x": 0.02, "sensor_sigma_y": 0.02, "sensor_sigma_phi": math.radians(0.1)}
+    noisy = loop(design)
+    assert np.max(np.abs(noisy - quiet)) > 1.0  # newtons: the controller reacted to the noise
+    assert np.array_equal(loop(design), noisy)
+    assert np.array_equal(loop(design, backend="python"), noisy)
+    assert not np.array_equal(loop({**design, "sensor_seed": 2}), noisy)

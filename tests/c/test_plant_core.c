@@ -785,6 +785,9 @@ static void test_sensor_index(void)
     CHECK(rov_sensor_index(0.1, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1");
     CHECK(rov_sensor_index(0.09999999999999999, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1 - 1 ulp");
     CHECK(rov_sensor_index(0.1 + 2e-17, 0.0, 0.01, &on) == 10.0 && on, "t = 0.1 + 1 ulp");
+    /* 1e-10 relative: within the FMI layer's tolerance for a communication point, so the same t */
+    CHECK(rov_sensor_index(0.09999999999, 0.0, 0.01, &on) == 10.0 && on, "t = 0.09999999999");
+    CHECK(rov_sensor_index(0.09999999, 0.0, 0.01, &on) == 9.0 && !on, "t = 0.09999999 (1e-7) is not");
     CHECK(rov_sensor_index(0.0999, 0.0, 0.01, &on) == 9.0 && !on, "t = 0.0999 is in sample 9");
     CHECK(rov_sensor_index(0.1049, 0.0, 0.01, &on) == 10.0 && !on, "t = 0.1049");
     {
