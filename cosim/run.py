@@ -138,7 +138,7 @@ def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool =
     The scenario supplies the horizon, the exchange scheme and the step (else the SSP's OSP step
     annotation, else the controller's default); its own parameter values are *not* applied.
     """
-    from .ssp import open_ssp
+    from .ssp import check_connectors, open_ssp
 
     with open_ssp(ssp) as spec, ExitStack() as stack:
         comps = [stack.enter_context(FMUComponent(c.source, c.name, validate=validate, logging_on=logging_on))
@@ -146,6 +146,7 @@ def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool =
         names = [c.name for c in comps]
         order = [CONTROLLER, PLANT] if set(names) == {CONTROLLER, PLANT} else names
         by_name = {c.name: c for c in comps}
+        check_connectors(spec, {n: c.has_variable for n, c in by_name.items()}, Path(ssp).name)
         ctrl = by_name.get(CONTROLLER, comps[0])
         scenario, step = (with_step(scenario, spec.step_size, f"{Path(ssp).name}'s step annotation") if spec.step_size
                           else with_step(scenario, ctrl.default_step, f"the {ctrl.name} FMU's DefaultExperiment"))

@@ -25,7 +25,7 @@ import zipfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from fmpy.model_description import read_model_description
 
@@ -33,7 +33,8 @@ from .errors import SystemDescriptionError
 from .scenario import Scenario
 from .system import CONTROLLER, PLANT, ROV_CONNECTIONS, ComponentSpec, Connection, SystemSpec
 
-__all__ = ["write_ssp", "read_ssp", "open_ssp", "pack_rov_ssp", "fmpy_parameter_set", "SSD_NAME", "NS"]
+__all__ = ["write_ssp", "read_ssp", "open_ssp", "pack_rov_ssp", "fmpy_parameter_set", "check_connectors", "SSD_NAME",
+           "NS"]
 
 SSD_NAME = "SystemStructure.ssd"
 NS = {
@@ -229,7 +230,8 @@ def read_ssd(ssd_path: Path, base: Path) -> SystemSpec:
         params: dict[str, float | int | bool] = {}
         for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             params.update(_parameters(b, base, source))
-        comps.append(ComponentSpec(name, fmu, params))
+        connectors = [n for cn in el.findall("ssd:Connectors/ssd:Connector", NS) if (n := cn.get("name"))]
+        comps.append(ComponentSpec(name, fmu, params, connectors))
     conns = [Connection(c.get("startElement", ""), c.get("startConnector", ""), c.get("endElement", ""),
                         c.get("endConnector", "")) for c in system.findall("ssd:Connections/ssd:Connection", NS)]
     names = {c.name for c in comps}
@@ -248,6 +250,19 @@ def read_ssd(ssd_path: Path, base: Path) -> SystemSpec:
                 if fs is not None and fs.get("baseStepSize"):
                     spec.step_size = float(fs.get("baseStepSize"))  # type: ignore[arg-type]
     return spec
+
+
+def check_connectors(spec: SystemSpec, has_variable: dict[str, Callable[[str], bool]], source: str) -> None:
+    """Every connector the SSD declares is a variable of its component's FMU (``has_variable`` per
+    component name): an observed output that is connected to nothing (the plant's true ``x``) is
+    not checked by the master's connection check, and would otherwise be missing only from the
+    results."""
+    for c in spec.components:
+        test = has_variable.get(c.name)
+        for n in c.connectors:
+            if test is not None and not test(n):
+                raise SystemDescriptionError(f"{source}: component {c.name}: connector {n!r} is not a variable of "
+                                             f"{c.source.name}")
 
 
 @contextmanager

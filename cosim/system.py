@@ -37,6 +37,7 @@ class ComponentSpec:
     name: str
     source: Path                    # the FMU file
     parameters: dict[str, Value] = field(default_factory=dict)
+    connectors: list[str] = field(default_factory=list)   # as an SSD declares them (read_ssd)
 
 
 @dataclass

@@ -172,7 +172,7 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
         }
     }
     if (par->sensor.seed < 0) {
-        snprintf(msg, msg_len, "sensor_seed = %d must be >= 0", par->sensor.seed);
+        snprintf(msg, msg_len, "sensor_seed = %lld must be >= 0", (long long)par->sensor.seed);
         return -1;
     }
     /* every sample instant inside a step splits it: the same bound as h_max keeps a step of up
@@ -200,13 +200,13 @@ static uint64_t mix64(uint64_t x)
 
 #define ROV_SENSOR_GAMMA UINT64_C(0x9e3779b97f4a7c15) /* 2^64 / golden ratio, odd */
 
-double rov_sensor_normal(uint32_t seed, uint64_t k, unsigned channel)
+double rov_sensor_normal(uint64_t seed, uint64_t k, unsigned channel)
 {
     /* The key is a bijection of the seed, so two seeds never share a key.  The inner mix64 is
      * SplitMix64's stream at counter 8k + 2c + j (one word per (k, c, j), never reused); the outer
      * round keyed by the seed makes the streams of two seeds unrelated rather than shifted copies,
      * which one round with key + counter would give. */
-    const uint64_t key = mix64(((uint64_t)seed + 1u) * ROV_SENSOR_GAMMA);
+    const uint64_t key = mix64((seed + 1u) * ROV_SENSOR_GAMMA);
     const uint64_t ctr = 8u * k + 2u * (uint64_t)channel;
     const uint64_t w0 = mix64(key + mix64((ctr + 1u) * ROV_SENSOR_GAMMA));
     const uint64_t w1 = mix64(key + mix64((ctr + 2u) * ROV_SENSOR_GAMMA));
@@ -248,7 +248,7 @@ static void take_sample(rov_plant *m, double k)
     m->sensor_k = k;
     for (c = 0; c < ROV_SENSOR_NCH; ++c)
         m->meas[c] = m->z[c]
-                     + (s->bias[c] + s->sigma[c] * rov_sensor_normal((uint32_t)s->seed, (uint64_t)k,
+                     + (s->bias[c] + s->sigma[c] * rov_sensor_normal((uint64_t)s->seed, (uint64_t)k,
                                                                      (unsigned)c));
 }
 

@@ -29,8 +29,11 @@ enum rov_fault_type {
 typedef struct {
     double sigma[ROV_SENSOR_NCH]; /* standard deviations: x, y [m], phi [rad]; >= 0 */
     double bias[ROV_SENSOR_NCH];  /* constant offsets: x, y [m], phi [rad] */
-    int seed;                     /* >= 0: selects the noise sequence */
     double period;                /* sample period [s]; > 0 when the sensor is on */
+    /* >= 0: selects the noise sequence.  64 bits so that the struct has no padding: the plant
+     * copies its parameters by struct assignment into the model block, which an FMU state
+     * checksums byte by byte, so uninitialised padding would make the checksum undefined. */
+    int64_t seed;
 } rov_sensor_params;
 
 typedef struct {
@@ -55,11 +58,11 @@ typedef struct {
     double z[ROV_PLANT_NZ];
     double T_cmd[ROV_PLANT_NT]; /* commanded thrust, held over a step */
     double T_pre;               /* T_j(t_j^-) of eq. (12), latched when the fault time is crossed */
-    int fault_latched;          /* T_pre has been latched */
     /* sensor (used only when rov_sensor_on(&par.sensor)) */
     double t_start;                /* time of sample 0: the start time of rov_plant_init */
     double sensor_k;               /* index of the held sample (an integer >= 0, <= ROV_SENSOR_MAX_INDEX) */
     double meas[ROV_SENSOR_NCH];   /* the held sample: z(t_k) + bias + sigma n(seed, k, c) */
+    int fault_latched;          /* T_pre has been latched (last: no padding between the doubles) */
 } rov_plant;
 
 /* Nominal parameters of shared/DESIGN.md section 3 ("derived, not from the paper"). */
@@ -135,7 +138,7 @@ int rov_sensor_on(const rov_sensor_params *s);
  * (mix64 = the SplitMix64 finaliser, G = 0x9e3779b97f4a7c15) give u1 = ((w_0 >> 11) + 1) 2^-53
  * in (0, 1] and u2 = (w_1 >> 11) 2^-53 in [0, 1), and n = sqrt(-2 ln u1) cos(2 pi u2) (Box-Muller).
  * |n| <= 8.58.  k < 2^53, c < 4. */
-double rov_sensor_normal(uint32_t seed, uint64_t k, unsigned channel);
+double rov_sensor_normal(uint64_t seed, uint64_t k, unsigned channel);
 
 /* THE sample-index rule, used by Co-Simulation and Model Exchange alike: index of the last sample
  * at or before t, i.e. floor((t - t_start) / period), where a t within a slack of a sample instant

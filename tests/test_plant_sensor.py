@@ -295,8 +295,9 @@ def _fnv1a(data: bytes, h: int = 14695981039346656037) -> int:
     ("meas0", math.nan, "held sensor sample 0 = nan"),
 ])
 def test_a_tampered_sensor_state_is_refused(unzipped: Path, field: str, value: float, reason: str) -> None:
-    """The model block ends with t_start, sensor_k, meas[3] (rov_plant in plant_c/rov_plant.h); with
-    a correct checksum the plant's check_state still refuses an impossible sensor state."""
+    """The model block ends with sensor_k, meas[3], fault_latched and 4 bytes of padding (rov_plant
+    in plant_c/rov_plant.h); with a correct checksum the plant's check_state still refuses an
+    impossible sensor state."""
     inst = Instance(unzipped)
     try:
         inst.init(**NOISE)
@@ -307,8 +308,8 @@ def test_a_tampered_sensor_state_is_refused(unzipped: Path, field: str, value: f
         inst.fmu.freeFMUstate(state)
         vars_off, vars_size, model_off, model_size = struct.unpack_from("<QQQQ", b, 24)
         end = model_off + model_size
-        assert struct.unpack_from("<d", b, end - 32)[0] == 2.0  # sensor_k: sample 2 held at 25 ms
-        struct.pack_into("<d", b, end - 32 if field == "sensor_k" else end - 24, value)
+        assert struct.unpack_from("<d", b, end - 40)[0] == 2.0  # sensor_k: sample 2 held at 25 ms
+        struct.pack_into("<d", b, end - 40 if field == "sensor_k" else end - 32, value)
         checksum = _fnv1a(bytes(b[model_off:end]), _fnv1a(bytes(b[vars_off:vars_off + vars_size])))
         struct.pack_into("<Q", b, 56, checksum)
         text = expect_error(inst.log, inst.fmu.deSerializeFMUstate, bytes(b), contains="impossible model state")

@@ -54,9 +54,9 @@ static int plant_init(fmu_ctx *ctx, void *model, const void *vars, double t0, ch
         fmu_log_event(ctx, "fault injection: thruster %d, type %d, at t = %g s, value %g N", v->fault_thruster,
                       v->fault_type, v->fault_time, v->fault_value);
     if (rov_sensor_on(&par.sensor))
-        fmu_log_event(ctx, "sensor: sigma %g m, %g m, %g rad, bias %g m, %g m, %g rad, seed %d, sampled every %g s from t = %g s",
+        fmu_log_event(ctx, "sensor: sigma %g m, %g m, %g rad, bias %g m, %g m, %g rad, seed %lld, sampled every %g s from t = %g s",
                       par.sensor.sigma[0], par.sensor.sigma[1], par.sensor.sigma[2], par.sensor.bias[0],
-                      par.sensor.bias[1], par.sensor.bias[2], par.sensor.seed, par.sensor.period, t0);
+                      par.sensor.bias[1], par.sensor.bias[2], (long long)par.sensor.seed, par.sensor.period, t0);
     return 0;
 }
 
