@@ -15,20 +15,33 @@
 
 /* a of eq. (2) */
 #define ROV_ALPHA (M_PI / 4.0)
-/* time constant of the low-pass whose snapshots give the pre-fault baseline of d_hat [s] */
-#define ROV_BASE_TAU 0.5
-/* spacing of those snapshots [s]: the oldest one is ROV_CTRL_HIST * this old */
-#define ROV_HIST_DT 0.25
-/* set-point moves smaller than this are not a reference change (disarming detection) */
+/* set-point changes smaller than this are not a new set point */
 #define ROV_ZD_EPS 1e-9
 /* same relative slack as the plant: 0.01/0.001 must give 10 sub-steps, not 11 */
 #define ROV_NSUB_SLACK 1e-9
-/* slack of the isolation windows [s]: t - t_detect is a difference of communication points, so
- * after 10 steps of 10 ms it may be 0.09999999999999 and must still count as iso_window_min */
+/* slack of the isolation windows [s]: t - t_detect is a difference of communication points */
 #define ROV_WINDOW_EPS 1e-12
-/* detection arms once every |s_i| stays below this fraction of its threshold (Assumption 5):
- * half, so that sliding is established with a margin and not by |s_i| grazing the threshold */
-#define ROV_ARM_FRACTION 0.5
+/* weight, in samples, of sigma_design in the noise estimate: it is forgotten after a few
+ * noise_memory of real samples */
+#define ROV_NOISE_PRIOR 10.0
+/* a second difference beyond this many (squared) std of the present estimate is clipped: a
+ * fault's acceleration jump or a sensor glitch must not inflate the noise estimate */
+#define ROV_NOISE_CLIP 16.0
+#define ROV_NOISE_CLIP_AFTER 100.0
+/* initial uncertainty of the filter's velocity [m/s, rad/s]: the vehicle may start moving */
+#define ROV_V0_STD 0.1
+/* initial uncertainty of the disturbance [m/s^2, m/s^2, rad/s^2]: the fault-free lumped
+ * uncertainty (+-10 % model, current the controller does not know) is below it; a larger one makes
+ * the first samples' noise a kick to the command */
+static const double ROV_D0_STD[3] = {0.15, 0.15, 0.1};
+/* longest sample period of a sensor the controller is connected to [s]: a measurement unchanged
+ * for this long is a new sample of a vehicle at rest, not a held one */
+#define ROV_MAX_SAMPLE_PERIOD 0.05
+/* time constant of the compensation filter, in steps */
+#define ROV_QFILTER_STEPS 2.0
+/* quintic of a rest-to-rest move over T: peak speed 1.875 D/T, peak acceleration 5.7735 D/T^2 */
+#define ROV_QUINTIC_V 1.875
+#define ROV_QUINTIC_A 5.773502691896258
 
 /* [S, B, C] = K T (DESIGN.md section 3); column k is thruster k's body-frame signature, the
  * translational part pointing along phi - a (T1, T2) or phi + a (T3, T4), the yaw sign (-1)^k. */
@@ -60,28 +73,54 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->lambda[2] = 0.5;
     par->rho[0] = 0.5;
     par->rho[1] = 0.5;
-    par->rho[2] = 2.0;
+    par->rho[2] = 3.0;
     par->width[0] = 0.05;
     par->width[1] = 0.05;
-    par->width[2] = 0.1;
-    par->obs_omega = 25.0;
+    par->width[2] = 0.15;
+    par->force_noise[0] = 400.0;
+    par->force_noise[1] = 200.0;
     par->rho_obs[0] = 0.15;
     par->rho_obs[1] = 0.15;
-    par->rho_obs[2] = 0.1;
+    par->rho_obs[2] = 3.0;
+    par->rho_alarm = 1.0;
+    /* README "Estimation": at the design point these give a disturbance estimate with a 50 %
+     * step response in 0.29 s (x, y) and 0.09 s (yaw) and noise of 128 N / 57 N thrust units */
+    par->q_dist[0] = 0.1;
+    par->q_dist[1] = 0.1;
+    par->q_dist[2] = 0.1;
+    /* DESIGN.md section 7: 2 cm on x and y, 0.1 deg on phi */
+    par->sigma_design[0] = 0.02;
+    par->sigma_design[1] = 0.02;
+    par->sigma_design[2] = 0.1 * M_PI / 180.0;
+    par->sigma_floor[0] = 1e-6;
+    par->sigma_floor[1] = 1e-6;
+    par->sigma_floor[2] = 1e-7;
+    par->noise_memory = 5.0;
     par->h_obs_max = 1e-3;
-    /* designed for 10 ms; both exchange schemes keep the issue's figures up to 25 ms, a Jacobi
-     * loop at 30 ms loses the yaw axis after a fault (controller_c/README.md) */
     par->h_comm_max = 0.025;
+
+    /* README "Reference model": p1 a_max = 150 N, and at v_max against a 0.3 m/s current the
+     * drag is under 500 N, so a thruster compensating a 2000 N stuck one keeps a margin */
+    par->ref_v_max = 0.25;
+    par->ref_a_max = 0.05;
+    par->ref_r_max = 0.1;
+    par->ref_alpha_max = 0.05;
 
     par->fdi_enabled = 1;
     par->reconfig_enabled = 1;
-    par->s_threshold[0] = 4e-3;
-    par->s_threshold[1] = 4e-3;
-    par->s_threshold[2] = 4e-4;
-    par->t_arm = 2.0;
+    par->t_arm = 1.0;
+    /* half the smallest fault that matters (1000 N): README "Detection" */
+    par->detect_kappa = 500.0;
+    par->detect_kappa_sigma = 6.0;
+    par->detect_h = 2.0;
+    par->base_tau = 100.0;
+    par->t_rearm = 1.0;
     par->iso_window_min = 0.1;
-    par->iso_window_max = 0.3;
-    par->iso_confidence_min = 0.9;
+    par->iso_window_max = 1.5;
+    par->iso_memory = 0.15;
+    par->iso_z = 2.0;
+    par->iso_confidence_min = 0.8;
+    par->iso_explained_min = 0.8;
 
     par->redundant_thruster = 1;
     par->T_redundant = 500.0;
@@ -111,19 +150,37 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
         {"p1", par->p1, PAR_POSITIVE}, {"p6", par->p6, PAR_POSITIVE},
         {"d_a", par->d_a, PAR_POSITIVE}, {"T_max", par->T_max, PAR_POSITIVE},
         {"lambda1", par->lambda[0], PAR_POSITIVE}, {"lambda2", par->lambda[1], PAR_POSITIVE},
-        {"lambda3", par->lambda[2], PAR_POSITIVE}, {"obs_omega", par->obs_omega, PAR_POSITIVE},
+        {"lambda3", par->lambda[2], PAR_POSITIVE},
+        {"force_noise_xy", par->force_noise[0], PAR_POSITIVE},
+        {"force_noise_yaw", par->force_noise[1], PAR_POSITIVE},
+        {"q_dist1", par->q_dist[0], PAR_POSITIVE}, {"q_dist2", par->q_dist[1], PAR_POSITIVE},
+        {"q_dist3", par->q_dist[2], PAR_POSITIVE},
+        {"sigma_floor1", par->sigma_floor[0], PAR_POSITIVE},
+        {"sigma_floor2", par->sigma_floor[1], PAR_POSITIVE},
+        {"sigma_floor3", par->sigma_floor[2], PAR_POSITIVE},
+        {"noise_memory", par->noise_memory, PAR_POSITIVE},
         {"h_obs_max", par->h_obs_max, PAR_POSITIVE}, {"h_comm_max", par->h_comm_max, PAR_POSITIVE},
-        {"s_threshold1", par->s_threshold[0], PAR_POSITIVE},
-        {"s_threshold2", par->s_threshold[1], PAR_POSITIVE},
-        {"s_threshold3", par->s_threshold[2], PAR_POSITIVE},
+        {"ref_v_max", par->ref_v_max, PAR_POSITIVE}, {"ref_a_max", par->ref_a_max, PAR_POSITIVE},
+        {"ref_r_max", par->ref_r_max, PAR_POSITIVE},
+        {"ref_alpha_max", par->ref_alpha_max, PAR_POSITIVE},
+        {"detect_kappa", par->detect_kappa, PAR_POSITIVE},
+        {"detect_h", par->detect_h, PAR_POSITIVE}, {"base_tau", par->base_tau, PAR_POSITIVE},
         {"iso_window_min", par->iso_window_min, PAR_POSITIVE},
+        {"iso_memory", par->iso_memory, PAR_POSITIVE}, {"iso_z", par->iso_z, PAR_NONNEG},
         {"rho1", par->rho[0], PAR_NONNEG}, {"rho2", par->rho[1], PAR_NONNEG},
         {"rho3", par->rho[2], PAR_NONNEG}, {"width1", par->width[0], PAR_NONNEG},
         {"width2", par->width[1], PAR_NONNEG}, {"width3", par->width[2], PAR_NONNEG},
         {"rho_obs1", par->rho_obs[0], PAR_NONNEG}, {"rho_obs2", par->rho_obs[1], PAR_NONNEG},
-        {"rho_obs3", par->rho_obs[2], PAR_NONNEG}, {"t_arm", par->t_arm, PAR_NONNEG},
+        {"rho_obs3", par->rho_obs[2], PAR_NONNEG}, {"rho_alarm", par->rho_alarm, PAR_NONNEG},
+        {"sigma_design1", par->sigma_design[0], PAR_NONNEG},
+        {"sigma_design2", par->sigma_design[1], PAR_NONNEG},
+        {"sigma_design3", par->sigma_design[2], PAR_NONNEG},
+        {"t_arm", par->t_arm, PAR_NONNEG},
+        {"detect_kappa_sigma", par->detect_kappa_sigma, PAR_NONNEG},
+        {"t_rearm", par->t_rearm, PAR_NONNEG},
         {"iso_window_max", par->iso_window_max, PAR_NONNEG},
-        {"iso_confidence_min", par->iso_confidence_min, PAR_NONNEG}};
+        {"iso_confidence_min", par->iso_confidence_min, PAR_NONNEG},
+        {"iso_explained_min", par->iso_explained_min, PAR_NONNEG}};
     size_t i;
     int rule;
 
@@ -143,13 +200,14 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
                  par->iso_window_max, par->iso_window_min);
         return -1;
     }
-    if (par->iso_confidence_min > 1.0) {
-        snprintf(msg, msg_len, "iso_confidence_min = %g must be <= 1", par->iso_confidence_min);
+    if (par->iso_confidence_min > 1.0 || par->iso_explained_min > 1.0) {
+        snprintf(msg, msg_len, "iso_confidence_min = %g and iso_explained_min = %g must be <= 1",
+                 par->iso_confidence_min, par->iso_explained_min);
         return -1;
     }
     if (ceil(par->h_comm_max / par->h_obs_max * (1.0 - ROV_NSUB_SLACK)) > ROV_CTRL_MAX_SUBSTEPS) {
         snprintf(msg, msg_len,
-                 "h_comm_max / h_obs_max = %g / %g needs more than %g observer sub-steps per step",
+                 "h_comm_max / h_obs_max = %g / %g needs more than %g prediction sub-steps per step",
                  par->h_comm_max, par->h_obs_max, ROV_CTRL_MAX_SUBSTEPS);
         return -1;
     }
@@ -182,6 +240,7 @@ static int is_flag(int v)
 
 int rov_ctrl_check_state(const rov_ctrl *c, char *msg, size_t msg_len)
 {
+    int i;
     if (msg == NULL)
         msg_len = 0; /* snprintf(NULL, 0, ...) is defined: the reason is then just not kept */
     if (rov_ctrl_check_params(&c->par, msg, msg_len) != 0)
@@ -204,12 +263,19 @@ int rov_ctrl_check_state(const rov_ctrl *c, char *msg, size_t msg_len)
                  c->fault_thruster, c->fault_detected, c->reconfigured);
         return -1;
     }
-    if (c->hist_count < 0 || c->hist_count > ROV_CTRL_HIST || c->hist_next < 0
-        || c->hist_next >= ROV_CTRL_HIST || c->n_iso < 0) {
-        snprintf(msg, msg_len, "history count %d, index %d or isolation count %d out of range",
-                 c->hist_count, c->hist_next, c->n_iso);
+    if (c->n_iso < 0 || c->n_alarms < 0 || c->n_unexplained < 0 || c->n_samples < 0.0
+        || c->ref_T < 0.0) {
+        snprintf(msg, msg_len, "counts (isolation %d, alarms %d, unexplained %d, samples %g) or "
+                 "trajectory duration %g negative", c->n_iso, c->n_alarms, c->n_unexplained,
+                 c->n_samples, c->ref_T);
         return -1;
     }
+    for (i = 0; i < 3; ++i)
+        if (c->P[i][0] < 0.0 || c->P[i][3] < 0.0 || c->P[i][5] < 0.0 || c->X[i][0] < 0.0
+            || c->X[i][3] < 0.0 || c->X[i][5] < 0.0 || c->R_hat[i] < 0.0) {
+            snprintf(msg, msg_len, "a variance of axis %d is negative", i + 1);
+            return -1;
+        }
     if (msg_len > 0)
         msg[0] = '\0';
     return 0;
@@ -258,8 +324,8 @@ static void world_to_body(double phi, double d_a, const double F[3], double sbc[
     sbc[2] = F[2] / d_a;
 }
 
-/* The nominal velocity dynamics of eq. (4) with the estimates xi in place of z4..z6 (the
- * commanded forces g u and the disturbance estimate are added by the caller). */
+/* The nominal velocity dynamics of eq. (4) at the estimates zp, xi (the commanded forces g u and
+ * the disturbance estimate are added by the caller). */
 static void nominal_fv(const rov_ctrl_params *par, const double zp[3], const double xi[3],
                        double a[3])
 {
@@ -278,9 +344,9 @@ static void nominal_fv(const rov_ctrl_params *par, const double zp[3], const dou
     a[2] = -(par->p7 / par->p6) * xi[2] * fabs(xi[2]) + phi6;
 }
 
-/* Derivative of the observer's prediction y = [xi, zp] under held thrusts and disturbance. */
-static void obs_deriv(const rov_ctrl_params *par, const double y[6], const double T[ROV_CTRL_NT],
-                      const double d_hat[3], double dy[6])
+/* Derivative of the filter's prediction y = [xi, zh] under held thrusts and disturbance. */
+static void pred_deriv(const rov_ctrl_params *par, const double y[6], const double T[ROV_CTRL_NT],
+                       const double d_hat[3], double dy[6])
 {
     double a[3], F[3];
     nominal_fv(par, y + 3, y, a);
@@ -293,10 +359,9 @@ static void obs_deriv(const rov_ctrl_params *par, const double y[6], const doubl
     dy[5] = y[2];
 }
 
-/* Predict xi and z_p from t to t+h (RK4 sub-steps of at most h_obs_max): this is the integral of
- * w_dot = f(z_p, xi) + g u + d_hat - L1 xi of the reduced-order observer with z_p between samples
- * extrapolated by the estimate itself, so the next sample corrects xi by L1 (z_p - z_p_pred). */
-static void obs_predict(rov_ctrl *c, double h)
+/* Mean of the prediction from t to t+h: the nominal model (4) with the held command and the
+ * disturbance estimate held (its random-walk model), RK4 sub-steps of at most h_obs_max. */
+static void predict_mean(rov_ctrl *c, double h)
 {
     const rov_ctrl_params *par = &c->par;
     double y[6], k1[6], k2[6], k3[6], k4[6], yt[6];
@@ -309,27 +374,254 @@ static void obs_predict(rov_ctrl *c, double h)
     dt = h / n;
     for (i = 0; i < 3; ++i) {
         y[i] = c->xi[i];
-        y[i + 3] = c->zp_pred[i];
+        y[i + 3] = c->zh[i];
     }
     for (j = 0; j < ns; ++j) {
-        obs_deriv(par, y, c->T_model, c->d_hat, k1);
+        pred_deriv(par, y, c->T_model, c->d_hat, k1);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k1[i];
-        obs_deriv(par, yt, c->T_model, c->d_hat, k2);
+        pred_deriv(par, yt, c->T_model, c->d_hat, k2);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k2[i];
-        obs_deriv(par, yt, c->T_model, c->d_hat, k3);
+        pred_deriv(par, yt, c->T_model, c->d_hat, k3);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + dt * k3[i];
-        obs_deriv(par, yt, c->T_model, c->d_hat, k4);
+        pred_deriv(par, yt, c->T_model, c->d_hat, k4);
         for (i = 0; i < 6; ++i)
             y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
     for (i = 0; i < 3; ++i) {
         c->xi_pred[i] = y[i];
-        c->zp_pred[i] = y[i + 3];
-        c->d_pred[i] = c->d_hat[i];
+        c->zh_pred[i] = y[i + 3];
     }
+}
+
+/* ---- Kalman filter covariances: 3x3 symmetric as [00 01 02 11 12 22] ---------------------- */
+static void sym_unpack(const double s[6], double M[3][3])
+{
+    M[0][0] = s[0];
+    M[0][1] = M[1][0] = s[1];
+    M[0][2] = M[2][0] = s[2];
+    M[1][1] = s[3];
+    M[1][2] = M[2][1] = s[4];
+    M[2][2] = s[5];
+}
+
+static void sym_pack(double M[3][3], double s[6])
+{
+    /* the mean of both halves keeps the stored matrix exactly symmetric under rounding */
+    s[0] = M[0][0];
+    s[1] = 0.5 * (M[0][1] + M[1][0]);
+    s[2] = 0.5 * (M[0][2] + M[2][0]);
+    s[3] = M[1][1];
+    s[4] = 0.5 * (M[1][2] + M[2][1]);
+    s[5] = M[2][2];
+}
+
+/* A S A^T for the 3x3 A and symmetric S. */
+static void congruence(const double A[3][3], const double S[6], double out[6])
+{
+    double M[3][3], AM[3][3], R[3][3];
+    int i, j, k;
+    sym_unpack(S, M);
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            AM[i][j] = 0.0;
+            for (k = 0; k < 3; ++k)
+                AM[i][j] += A[i][k] * M[k][j];
+        }
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            R[i][j] = 0.0;
+            for (k = 0; k < 3; ++k)
+                R[i][j] += AM[i][k] * A[j][k];
+        }
+    sym_pack(R, out);
+}
+
+/* Time update over h: [position, velocity, disturbance] as a triple integrator (the error
+ * dynamics of the filter about the nominal model, whose damping terms are small at DP speeds)
+ * driven by a white disturbance rate of density q. */
+static void predict_cov(rov_ctrl *c, double h)
+{
+    const double F[3][3] = {{1.0, h, 0.5 * h * h}, {0.0, 1.0, h}, {0.0, 0.0, 1.0}};
+    const double h2 = h * h, h3 = h2 * h, h4 = h3 * h, h5 = h4 * h;
+    int i;
+    for (i = 0; i < 3; ++i) {
+        const double q = c->par.q_dist[i];
+        double P[6];
+        congruence(F, c->P[i], P);
+        P[0] += q * h5 / 20.0;
+        P[1] += q * h4 / 8.0;
+        P[2] += q * h3 / 6.0;
+        P[3] += q * h3 / 3.0;
+        P[4] += q * h2 / 2.0;
+        P[5] += q * h;
+        memcpy(c->P[i], P, sizeof P);
+        congruence(F, c->X[i], P); /* noise-induced part: no process noise */
+        memcpy(c->X[i], P, sizeof P);
+    }
+}
+
+/* Measurement update of axis i with innovation nu and noise variance R. */
+static void correct_axis(rov_ctrl *c, int i, double nu, double R)
+{
+    double *P = c->P[i];
+    const double S = P[0] + R;
+    const double K[3] = {P[0] / S, P[1] / S, P[2] / S};
+    const double M[3][3] = {{1.0 - K[0], 0.0, 0.0}, {-K[1], 1.0, 0.0}, {-K[2], 0.0, 1.0}};
+    double X[6];
+    c->zh[i] = c->zh_pred[i] + K[0] * nu;
+    c->xi[i] = c->xi_pred[i] + K[1] * nu;
+    c->d_hat[i] += K[2] * nu;
+    /* P - K S K^T */
+    P[0] -= K[0] * K[0] * S;
+    P[1] -= K[0] * K[1] * S;
+    P[2] -= K[0] * K[2] * S;
+    P[3] -= K[1] * K[1] * S;
+    P[4] -= K[1] * K[2] * S;
+    P[5] -= K[2] * K[2] * S;
+    /* Joseph form for the noise-only part: (I - K H) X (I - K H)^T + K R K^T */
+    congruence(M, c->X[i], X);
+    X[0] += K[0] * K[0] * R;
+    X[1] += K[0] * K[1] * R;
+    X[2] += K[0] * K[2] * R;
+    X[3] += K[1] * K[1] * R;
+    X[4] += K[1] * K[2] * R;
+    X[5] += K[2] * K[2] * R;
+    memcpy(c->X[i], X, sizeof X);
+}
+
+double rov_ctrl_sigma(const rov_ctrl *c, int i)
+{
+    const double f = c->par.sigma_floor[i];
+    return c->R_hat[i] > f * f ? sqrt(c->R_hat[i]) : f;
+}
+
+/* Noise of the measured sequence from its second differences: white noise of std sigma gives
+ * var(z_n - 2 z_{n-1} + z_{n-2}) = 6 sigma^2, while the motion itself contributes a h^2, some
+ * 1e-6 m at DP accelerations.  A running mean that starts from sigma_design (ROV_NOISE_PRIOR
+ * samples' worth) and then forgets over noise_memory seconds. */
+static void update_noise(rov_ctrl *c, const double zp[3], double dt)
+{
+    const rov_ctrl_params *par = &c->par;
+    int i;
+    if (c->n_samples >= 2.0) {
+        const double m = c->n_samples - 1.0 + ROV_NOISE_PRIOR;
+        const double w_mem = dt / par->noise_memory < 1.0 ? dt / par->noise_memory : 1.0;
+        const double w = 1.0 / m > w_mem ? 1.0 / m : w_mem;
+        for (i = 0; i < 3; ++i) {
+            const double e = i < 2 ? zp[i] - 2.0 * c->z_last[i] + c->z_prev[i]
+                                   : wrap_pi(zp[i] - c->z_last[i]) - wrap_pi(c->z_last[i] - c->z_prev[i]);
+            const double floor2 = par->sigma_floor[i] * par->sigma_floor[i];
+            const double ref = c->R_hat[i] > floor2 ? c->R_hat[i] : floor2;
+            double e2 = e * e / 6.0;
+            /* (not while the estimate is still mostly the design point: a sensor noisier than it
+             * would be clipped to it) */
+            if (m > ROV_NOISE_CLIP_AFTER && e2 > ROV_NOISE_CLIP * ref)
+                e2 = ROV_NOISE_CLIP * ref;
+            c->R_hat[i] += w * (e2 - c->R_hat[i]);
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        c->z_prev[i] = c->z_last[i];
+        c->z_last[i] = zp[i];
+    }
+    c->n_samples += 1.0;
+}
+
+/* ---- reference model ----------------------------------------------------------------------- */
+
+/* Quintic from (p0, v0, a0) to (p0 + D, 0, 0) over T: coefficients of tau^0..tau^5. */
+static void quintic(double p0, double v0, double a0, double D, double T, double co[6])
+{
+    const double T2 = T * T, T3 = T2 * T;
+    co[0] = p0;
+    co[1] = v0;
+    co[2] = 0.5 * a0;
+    if (T <= 0.0) {
+        co[3] = co[4] = co[5] = 0.0;
+        return;
+    }
+    co[3] = (20.0 * D - 12.0 * v0 * T - 3.0 * a0 * T2) / (2.0 * T3);
+    co[4] = (-30.0 * D + 16.0 * v0 * T + 3.0 * a0 * T2) / (2.0 * T3 * T);
+    co[5] = (12.0 * D - 6.0 * v0 * T - a0 * T2) / (2.0 * T3 * T2);
+}
+
+/* Time a move of length D from speed v0 takes within v_max, a_max: the rest-to-rest quintic's
+ * peaks, plus the time to brake v0 at a_max / 2, so a move replanned mid-way stays in bounds. */
+static double move_time(double D, double v0, double v_max, double a_max)
+{
+    double T = ROV_QUINTIC_V * D / v_max;
+    const double Ta = sqrt(ROV_QUINTIC_A * D / a_max), Tv = 2.0 * fabs(v0) / a_max;
+    if (Ta > T)
+        T = Ta;
+    if (Tv > T)
+        T = Tv;
+    return T;
+}
+
+/* A new trajectory from the present reference state at t towards the set point zd. */
+static void ref_plan(rov_ctrl *c, double t, const double zd[3])
+{
+    const rov_ctrl_params *par = &c->par;
+    double D[3], T_xy, T_yaw, T;
+    int i;
+    D[0] = zd[0] - c->z_d[0];
+    D[1] = zd[1] - c->z_d[1];
+    D[2] = wrap_pi(zd[2] - c->z_d[2]); /* the short way round */
+    T_xy = move_time(hypot(D[0], D[1]), hypot(c->zd_dot[0], c->zd_dot[1]), par->ref_v_max,
+                     par->ref_a_max);
+    T_yaw = move_time(fabs(D[2]), c->zd_dot[2], par->ref_r_max, par->ref_alpha_max);
+    T = T_xy > T_yaw ? T_xy : T_yaw; /* one duration: x, y and yaw arrive together */
+    c->ref_t0 = t;
+    c->ref_T = T;
+    for (i = 0; i < 3; ++i) {
+        quintic(c->z_d[i], c->zd_dot[i], c->zd_ddot[i], D[i], T, c->ref_c[i]);
+        c->zd_target[i] = c->z_d[i] + D[i];
+        c->zd_in[i] = zd[i];
+    }
+}
+
+/* z_d, zd_dot, zd_ddot at t. */
+static void ref_eval(rov_ctrl *c, double t)
+{
+    double tau = t - c->ref_t0;
+    int i;
+    if (tau >= c->ref_T) {
+        for (i = 0; i < 3; ++i) {
+            c->z_d[i] = c->zd_target[i];
+            c->zd_dot[i] = c->zd_ddot[i] = 0.0;
+        }
+        return;
+    }
+    if (tau < 0.0)
+        tau = 0.0;
+    for (i = 0; i < 3; ++i) {
+        const double *k = c->ref_c[i];
+        c->z_d[i] = k[0] + tau * (k[1] + tau * (k[2] + tau * (k[3] + tau * (k[4] + tau * k[5]))));
+        c->zd_dot[i] = k[1] + tau * (2.0 * k[2] + tau * (3.0 * k[3] + tau * (4.0 * k[4] + tau * 5.0 * k[5])));
+        c->zd_ddot[i] = 2.0 * k[2] + tau * (6.0 * k[3] + tau * (12.0 * k[4] + tau * 20.0 * k[5]));
+    }
+}
+
+int rov_ctrl_ref_arrived(const rov_ctrl *c)
+{
+    /* ref_eval pins the reference to the target, exactly, once the trajectory is over */
+    int i;
+    for (i = 0; i < 3; ++i)
+        if (c->z_d[i] != c->zd_target[i] || c->zd_dot[i] != 0.0)
+            return 0;
+    return 1;
+}
+
+int rov_ctrl_fdi_state(const rov_ctrl *c)
+{
+    if (c->fault_thruster != 0)
+        return ROV_FDI_ISOLATED;
+    if (c->fault_detected)
+        return ROV_FDI_ALARM;
+    return c->armed ? ROV_FDI_MONITORING : ROV_FDI_IDLE;
 }
 
 /* Solve the 3x3 system M x = b by Cramer's rule (M is a column subset of K: det = +-4). */
@@ -394,15 +686,16 @@ static double allocate(const rov_ctrl_params *par, double phi, const double F_de
     return sigma;
 }
 
-/* Residual generalised force above the pre-fault baseline, in body thrust units [S, B, C]. */
-static void residual_sbc(const rov_ctrl *c, double phi, double r[3])
+/* Residual of the disturbance estimate above its fault-free baseline, in body thrust units
+ * [S, B, C]: a change dT of thruster k's actual thrust shows as dT K_k. */
+static void residual_sbc(const rov_ctrl *c, double r[3])
 {
     const rov_ctrl_params *par = &c->par;
     double F[3];
     F[0] = par->p1 * (c->d_hat[0] - c->d_base[0]);
     F[1] = par->p1 * (c->d_hat[1] - c->d_base[1]);
     F[2] = par->p6 * (c->d_hat[2] - c->d_base[2]);
-    world_to_body(phi, par->d_a, F, r);
+    world_to_body(c->zh[2], par->d_a, F, r);
 }
 
 static double dot_col(const double r[3], int k)
@@ -411,79 +704,137 @@ static double dot_col(const double r[3], int k)
 }
 
 /* Move a thrust dT of thruster k out of the disturbance estimate into the explicit fault
- * estimate: d_hat + g B(phi) T_model stays the same, so the observer is not disturbed. */
-static void transfer_to_fault(rov_ctrl *c, int k, double dT, double phi)
+ * estimate: d_hat + g B(phi) T_model stays the same, so the filter is not disturbed. */
+static void transfer_to_fault(rov_ctrl *c, int k, double dT)
 {
     const rov_ctrl_params *par = &c->par;
     double Tk[ROV_CTRL_NT] = {0.0, 0.0, 0.0, 0.0}, F[3];
     Tk[k] = dT;
-    rov_ctrl_thrust_map(phi, Tk, par->d_a, F);
+    rov_ctrl_thrust_map(c->zh[2], Tk, par->d_a, F);
     c->d_hat[0] -= F[0] / par->p1;
     c->d_hat[1] -= F[1] / par->p1;
     c->d_hat[2] -= F[2] / par->p6;
+    c->d_ctrl[0] -= F[0] / par->p1; /* the compensated part moves with it: no double count */
+    c->d_ctrl[1] -= F[1] / par->p1;
+    c->d_ctrl[2] -= F[2] / par->p6;
     c->fault_estimate += dT;
 }
 
-/* Prop. 7 (detection) and Prop. 9 made well-posed (isolation), at communication point t. */
-static void fdi_update(rov_ctrl *c, double t, double h, const double zp[3])
+static void raise_alarm(rov_ctrl *c, double t)
+{
+    /* A single-thruster fault of size dT moves the yaw residual by |dT| and the translational
+     * force by |dT| too; the yaw channel saw it first.  Inflating the translational filters'
+     * disturbance variance by that much lets them follow the jump at once instead of at the
+     * pace their random-walk model expects (covariance reset on a detected change). */
+    const double a = c->r_sbc[2] / c->par.p1;
+    int k;
+    c->P[0][5] += a * a;
+    c->P[1][5] += a * a;
+    c->fault_detected = 1;
+    c->t_detect = t;
+    c->n_alarms++;
+    for (k = 0; k < ROV_CTRL_NT; ++k)
+        c->J[k] = 0.0;
+    c->E_iso = 0.0;
+    c->n_iso = 0;
+    c->isolation_confidence = 0.0;
+}
+
+/* Not a single-thruster fault: report it, take the new disturbance level as the baseline and
+ * arm again after t_rearm, so nothing latches on a false alarm. */
+static void clear_alarm(rov_ctrl *c, double t)
+{
+    int i;
+    c->fault_detected = 0;
+    c->n_unexplained++;
+    c->armed = 0;
+    c->t_armed = t + c->par.t_rearm;
+    c->cusum[0] = c->cusum[1] = 0.0;
+    for (i = 0; i < 3; ++i)
+        c->d_base[i] = c->d_hat[i];
+}
+
+/* Detection (Prop. 7 as a statistical test), isolation (Prop. 9 made well-posed) and the fault
+ * estimate of reconfiguration (16), at communication point t after the filter's correction. */
+static void fdi_update(rov_ctrl *c, double t, double h)
 {
     const rov_ctrl_params *par = &c->par;
-    double r[3];
+    double *r = c->r_sbc;
     int i, k;
 
+    /* the yaw-moment residual's noise from the noise-only covariance of d_hat3 */
+    c->sigma_C = par->p6 / par->d_a * sqrt(c->X[2][5]);
+    residual_sbc(c, r);
+    if (c->fault_thruster != 0) {
+        const int k0 = c->fault_thruster - 1;
+        const double dT = dot_col(r, k0) / 3.0;
+        if (c->reconfigured) {
+            /* eq. (16): the failed thruster's thrust is estimated and compensated explicitly */
+            transfer_to_fault(c, k0, dT);
+            c->fault_estimate = clip(c->fault_estimate, par->T_max);
+        } else {
+            c->fault_estimate = c->T_model[k0] + dT;
+        }
+        return;
+    }
     if (!c->fault_detected) {
-        int small = 1, over = 0;
-        const double g = h / ROV_BASE_TAU < 1.0 ? h / ROV_BASE_TAU : 1.0;
-        for (i = 0; i < 3; ++i) {
-            c->d_lp[i] += g * (c->d_hat[i] - c->d_lp[i]);
-            if (fabs(c->s[i]) > ROV_ARM_FRACTION * par->s_threshold[i])
-                small = 0;
-            if (fabs(c->s[i]) > par->s_threshold[i])
-                over = 1;
-        }
-        if (t >= c->t_hist) {
-            for (i = 0; i < 3; ++i)
-                c->hist[c->hist_next][i] = c->d_lp[i];
-            c->hist_next = (c->hist_next + 1) % ROV_CTRL_HIST;
-            if (c->hist_count < ROV_CTRL_HIST)
-                c->hist_count++;
-            c->t_hist = t + ROV_HIST_DT;
-        }
-        /* Assumption 5: only once a sliding motion is established does s != 0 mean a fault */
         if (!c->armed) {
-            if (small) {
-                if (c->t_sliding_since < 0.0)
-                    c->t_sliding_since = t;
-                if (t - c->t_sliding_since >= par->t_arm)
-                    c->armed = 1;
-            } else {
-                c->t_sliding_since = -1.0;
-            }
-        } else if (over) {
-            /* the baseline is the oldest snapshot, taken before the fault took effect */
-            const int oldest = c->hist_count < ROV_CTRL_HIST ? 0 : c->hist_next;
-            c->fault_detected = 1;
-            c->t_detect = t;
+            if (t < c->t_armed - ROV_WINDOW_EPS)
+                return;
+            /* arming: the present estimate is the fault-free baseline */
+            c->armed = 1;
+            c->cusum[0] = c->cusum[1] = 0.0;
             for (i = 0; i < 3; ++i)
-                c->d_base[i] = c->hist_count > 0 ? c->hist[oldest][i] : c->d_lp[i];
-            for (k = 0; k < ROV_CTRL_NT; ++k)
-                c->J[k] = 0.0;
-            c->n_iso = 0;
+                c->d_base[i] = c->d_hat[i];
+            residual_sbc(c, r);
+        } else {
+            const double g = h / par->base_tau < 1.0 ? h / par->base_tau : 1.0;
+            for (i = 0; i < 3; ++i)
+                c->d_base[i] += g * (c->d_hat[i] - c->d_base[i]);
+            residual_sbc(c, r);
+        }
+        {
+            /* two-sided CUSUM on C, in N s so that its threshold does not depend on the step */
+            const double ks = par->detect_kappa_sigma * c->sigma_C;
+            const double kappa = par->detect_kappa > ks ? par->detect_kappa : ks;
+            c->cusum[0] += (r[2] - kappa) * h;
+            c->cusum[1] += (-r[2] - kappa) * h;
+            for (i = 0; i < 2; ++i)
+                if (c->cusum[i] < 0.0)
+                    c->cusum[i] = 0.0;
+            c->h_detect = par->detect_h;
+            if (c->cusum[0] > c->h_detect || c->cusum[1] > c->h_detect)
+                raise_alarm(c, t);
+            else
+                return;
         }
     }
-    if (!c->fault_detected)
-        return;
 
-    residual_sbc(c, zp[2], r);
-    if (c->fault_thruster == 0) {
+    {
         /* per-sample least squares r ~ dT_k K_k for each single-thruster hypothesis: the scalar
-         * dT_k is free at every sample, so either sign, abrupt or incipient, and a yaw that moves
-         * (the residual is taken in the body frame at the current phi) are all covered */
-        const double rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+         * dT_k is free at every sample, so either sign, abrupt or incipient, and a yaw that
+         * moves are covered; what no column explains stays in J */
         int best = 0, second = 1;
-        for (k = 0; k < ROV_CTRL_NT; ++k) {
-            const double p = dot_col(r, k);
-            c->J[k] += rr - p * p / 3.0;
+        /* the fit is made to the residual averaged over iso_memory: the translational
+         * channels' estimates lag the yaw channel's, so a command that moves fast on the
+         * failed thruster shows in them at different times; the mean holds the signature */
+        const double gamma = exp(-h / par->iso_memory);
+        for (i = 0; i < 3; ++i)
+            c->r_iso[i] = c->n_iso == 0 ? r[i] : gamma * c->r_iso[i] + (1.0 - gamma) * r[i];
+        {
+            const double *m = c->r_iso;
+            const double mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2];
+            /* a residual still growing (an incipient fault) is not judged yet: the window
+             * closes iso_window_max after the last time its size grew by a tenth */
+            if (c->n_iso == 0 || mm > 1.21 * c->r_iso_peak2) {
+                c->r_iso_peak2 = mm;
+                c->t_grow = t;
+            }
+            for (k = 0; k < ROV_CTRL_NT; ++k) {
+                const double p = dot_col(m, k);
+                c->J[k] = mm - p * p / 3.0;
+            }
+            c->E_iso = mm;
         }
         c->n_iso++;
         if (c->J[second] < c->J[best]) {
@@ -499,52 +850,84 @@ static void fdi_update(rov_ctrl *c, double t, double h, const double zp[3])
             }
         }
         c->isolation_confidence = c->J[second] > 0.0 ? 1.0 - c->J[best] / c->J[second] : 0.0;
-        if (t - c->t_detect >= par->iso_window_min - ROV_WINDOW_EPS &&
-            (c->isolation_confidence >= par->iso_confidence_min ||
-             t - c->t_detect >= par->iso_window_max - ROV_WINDOW_EPS)) {
-            c->fault_thruster = best + 1;
-            c->t_isolate = t;
-            c->fault_estimate = c->T_model[best];
-            c->reconfigured = par->reconfig_enabled;
-        }
-    }
-    if (c->fault_thruster != 0) {
-        const int k0 = c->fault_thruster - 1;
-        const double dT = dot_col(r, k0) / 3.0;
-        if (c->reconfigured) {
-            /* eq. (16): the failed thruster's thrust is estimated and compensated explicitly */
-            transfer_to_fault(c, k0, dT, zp[2]);
-            c->fault_estimate = clip(c->fault_estimate, par->T_max);
-        } else {
-            c->fault_estimate = c->T_model[k0] + dT;
+        if (t - c->t_detect >= par->iso_window_min - ROV_WINDOW_EPS) {
+            const double explained = c->E_iso > 0.0 ? 1.0 - c->J[best] / c->E_iso : 0.0;
+            /* every component of the signature must stand out of its own noise: a sign that
+             * noise could have made would pick the wrong thruster of a pair */
+            const double cph = cos(c->zh[2]), sph = sin(c->zh[2]);
+            const double vx = c->X[0][5] * par->p1 * par->p1, vy = c->X[1][5] * par->p1 * par->p1;
+            const double sd_S = sqrt((cph * cph * vx + sph * sph * vy)) / cos(ROV_ALPHA);
+            const double sd_B = sqrt((sph * sph * vx + cph * cph * vy)) / sin(ROV_ALPHA);
+            const int significant = fabs(c->r_iso[0]) >= par->iso_z * sd_S
+                                    && fabs(c->r_iso[1]) >= par->iso_z * sd_B
+                                    && fabs(c->r_iso[2]) >= par->iso_z * c->sigma_C;
+            if (significant && c->isolation_confidence >= par->iso_confidence_min
+                && explained >= par->iso_explained_min) {
+                c->fault_thruster = best + 1;
+                c->t_isolate = t;
+                c->fault_estimate = c->T_model[best] + dot_col(r, best) / 3.0;
+                c->reconfigured = par->reconfig_enabled;
+                if (c->reconfigured) {
+                    /* from now on the fault estimate carries the thrust the residual held */
+                    c->fault_estimate = c->T_model[best];
+                    transfer_to_fault(c, best, dot_col(r, best) / 3.0);
+                    c->fault_estimate = clip(c->fault_estimate, par->T_max);
+                }
+            } else if (t - c->t_grow >= par->iso_window_max - ROV_WINDOW_EPS) {
+                clear_alarm(c, t);
+            }
         }
     }
 }
 
-/* The command at t from z_p(t) and the corrected estimates: eq. (6), (7), allocation. */
-static void compute_command(rov_ctrl *c, const double zp[3], const double zd[3])
+/* The command at t from the corrected estimates and the reference: eq. (6), (7), allocation. */
+static void compute_command(rov_ctrl *c)
 {
     const rov_ctrl_params *par = &c->par;
-    double eps[3], a[3], F_des[3];
+    double eps[3], edot[3], a[3], F_des[3];
     int i, fixed;
-    double T_fixed;
+    double T_fixed, alarm_sbc[3] = {0.0, 0.0, 0.0};
 
-    eps[0] = zp[0] - zd[0];
-    eps[1] = zp[1] - zd[1];
-    eps[2] = wrap_pi(zp[2] - zd[2]);
-    for (i = 0; i < 3; ++i)
-        c->s[i] = c->xi[i] + par->lambda[i] * eps[i]; /* eq. (6) with Lambda, zd_dot = 0 */
-
-    nominal_fv(par, zp, c->xi, a);
     for (i = 0; i < 3; ++i) {
-        /* eq. (7): u_eq with the estimates (zd_dot = zd_ddot = 0) plus the bounded robust
-         * terms: the observer's disturbance estimate within its bound, and rho sat(s/width) */
-        const double v = clip(c->d_hat[i], par->rho_obs[i]);
-        a[i] = -a[i] - par->lambda[i] * c->xi[i] - v - par->rho[i] * sat_bl(c->s[i], par->width[i]);
+        const double *X = c->X[i];
+        const double m = i < 2 ? par->p1 : par->p6;
+        /* noise std of s (eq. 6) from the noise-only covariance of [zh, xi] */
+        const double var_s = X[3] + 2.0 * par->lambda[i] * X[1] + par->lambda[i] * par->lambda[i] * X[0];
+        const double w_noise = par->rho[i] * m * sqrt(var_s > 0.0 ? var_s : 0.0) / par->force_noise[i < 2 ? 0 : 1];
+        c->width_eff[i] = par->width[i] > w_noise ? par->width[i] : w_noise;
+        eps[i] = c->zh[i] - c->z_d[i];
+        edot[i] = c->xi[i] - c->zd_dot[i];
+    }
+    eps[2] = wrap_pi(eps[2]);
+    for (i = 0; i < 3; ++i)
+        c->s[i] = edot[i] + par->lambda[i] * eps[i]; /* eq. (6) with Lambda */
+
+    nominal_fv(par, c->zh, c->xi, a);
+    for (i = 0; i < 3; ++i) {
+        /* eq. (7): u_eq with the estimates and the reference acceleration, plus the bounded
+         * robust terms: the disturbance estimate within its bound (until a fault is isolated
+         * only its fault-free baseline here, the change below), and rho sat(s/width) */
+        const double v = clip(c->reconfigured ? c->d_ctrl[i] : c->d_base[i], par->rho_obs[i]);
+        a[i] = -a[i] + c->zd_ddot[i] - par->lambda[i] * edot[i] - v
+               - par->rho[i] * sat_bl(c->s[i], c->width_eff[i]);
     }
     F_des[0] = par->p1 * a[0];
     F_des[1] = par->p1 * a[1];
     F_des[2] = par->p6 * a[2];
+    if (!c->reconfigured) {
+        /* The change of the disturbance over its baseline may be a fault of a thruster not yet
+         * known, and whatever share of its compensation that thruster is given is lost (and grows
+         * the residual).  It is therefore allocated by the minimum-norm inverse of K over all four
+         * thrusters, T = K^T [S B C] / 4 (K K^T = 4 I): a failed one takes at most three quarters,
+         * the three others deliver what cancels the fault, and the residual keeps its signature
+         * (README "Isolation").  Without a fault the change is the noise of the estimate and the
+         * slow drift the baseline follows. */
+        double Fa[3];
+        Fa[0] = -par->p1 * clip(c->d_ctrl[0] - c->d_base[0], par->rho_alarm);
+        Fa[1] = -par->p1 * clip(c->d_ctrl[1] - c->d_base[1], par->rho_alarm);
+        Fa[2] = -par->p6 * clip(c->d_ctrl[2] - c->d_base[2], par->rho_obs[2]);
+        world_to_body(c->zh[2], par->d_a, Fa, alarm_sbc);
+    }
 
     if (c->reconfigured) {
         fixed = c->fault_thruster - 1;
@@ -553,33 +936,54 @@ static void compute_command(rov_ctrl *c, const double zp[3], const double zd[3])
         fixed = par->redundant_thruster - 1;
         T_fixed = par->T_redundant;
     }
-    c->sat_scale = allocate(par, zp[2], F_des, fixed, T_fixed, c->T);
-    for (i = 0; i < ROV_CTRL_NT; ++i)
+    c->sat_scale = allocate(par, c->zh[2], F_des, fixed, T_fixed, c->T);
+    for (i = 0; i < ROV_CTRL_NT; ++i) {
+        c->T[i] = clip(c->T[i] + dot_col(alarm_sbc, i) / 4.0, par->T_max);
         c->T_model[i] = c->T[i];
+    }
     if (c->reconfigured)
         c->T[fixed] = 0.0; /* the failed thruster is dropped; it still acts with fault_estimate */
-    rov_ctrl_thrust_map(zp[2], c->T_model, par->d_a, c->u);
+    rov_ctrl_thrust_map(c->zh[2], c->T_model, par->d_a, c->u);
+}
+
+/* Filter at rest at the measurement zp0, reference at zp0 heading for zd. */
+static void start_at(rov_ctrl *c, double t0, const double zp0[3], const double zd[3])
+{
+    const rov_ctrl_params *par = &c->par;
+    int i;
+    for (i = 0; i < 3; ++i) {
+        const double s0 = par->sigma_design[i] > par->sigma_floor[i] ? par->sigma_design[i] : par->sigma_floor[i];
+        c->zh[i] = c->zh_pred[i] = zp0[i];
+        c->xi[i] = c->xi_pred[i] = 0.0;
+        c->d_hat[i] = c->d_ctrl[i] = 0.0;
+        memset(c->P[i], 0, sizeof c->P[i]);
+        memset(c->X[i], 0, sizeof c->X[i]);
+        c->P[i][0] = c->X[i][0] = s0 * s0;
+        c->P[i][3] = ROV_V0_STD * ROV_V0_STD;
+        c->P[i][5] = ROV_D0_STD[i] * ROV_D0_STD[i];
+        c->R_hat[i] = par->sigma_design[i] * par->sigma_design[i];
+        c->z_last[i] = c->z_prev[i] = zp0[i];
+        c->z_d[i] = zp0[i];
+        c->zd_dot[i] = c->zd_ddot[i] = 0.0;
+    }
+    c->n_samples = 1.0;
+    c->t_sample = t0;
+    ref_plan(c, t0, zd);
+    ref_eval(c, t0);
+    compute_command(c);
 }
 
 void rov_ctrl_init(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
                    const double zd[3])
 {
-    int i;
     memset(c, 0, sizeof *c);
     c->par = *par;
     c->par.reserved = 0;
-    c->L1 = 2.0 * par->obs_omega;
-    c->L2 = par->obs_omega * par->obs_omega;
-    c->t = t0;
-    for (i = 0; i < 3; ++i) {
-        c->zp_pred[i] = zp0[i];
-        c->zd_prev[i] = zd[i];
-    }
-    c->t_sliding_since = -1.0;
+    c->t = c->t0 = t0;
+    c->t_armed = t0 + par->t_arm;
     c->t_detect = -1.0;
     c->t_isolate = -1.0;
-    c->t_hist = t0;
-    compute_command(c, zp0, zd);
+    start_at(c, t0, zp0, zd);
 }
 
 static int all_finite(const double *v, int n)
@@ -594,15 +998,20 @@ static int all_finite(const double *v, int n)
 int rov_ctrl_finite(const rov_ctrl *c)
 {
     /* everything a later step reads or an importer sees: one NaN here spreads to the thrusts */
-    return isfinite(c->L1) && isfinite(c->L2) && isfinite(c->t) && all_finite(c->xi_pred, 3)
-           && all_finite(c->d_pred, 3) && all_finite(c->zp_pred, 3) && all_finite(c->zd_prev, 3)
-           && all_finite(c->xi, 3) && all_finite(c->d_hat, 3) && all_finite(c->s, 3)
-           && all_finite(c->T, ROV_CTRL_NT) && all_finite(c->T_model, ROV_CTRL_NT)
-           && all_finite(c->u, 3) && isfinite(c->sat_scale) && isfinite(c->t_sliding_since)
-           && isfinite(c->t_detect) && isfinite(c->t_isolate) && isfinite(c->fault_estimate)
-           && isfinite(c->isolation_confidence) && all_finite(c->J, ROV_CTRL_NT)
-           && all_finite(c->d_lp, 3) && all_finite(&c->hist[0][0], 3 * ROV_CTRL_HIST)
-           && isfinite(c->t_hist) && all_finite(c->d_base, 3);
+    return isfinite(c->t) && isfinite(c->t0) && all_finite(c->zh, 3) && all_finite(c->xi, 3)
+           && all_finite(c->d_hat, 3) && all_finite(c->d_ctrl, 3) && all_finite(c->zh_pred, 3) && all_finite(c->xi_pred, 3)
+           && all_finite(&c->P[0][0], 18) && all_finite(&c->X[0][0], 18) && all_finite(c->R_hat, 3)
+           && all_finite(c->z_last, 3) && all_finite(c->z_prev, 3) && isfinite(c->n_samples) && isfinite(c->t_sample)
+           && isfinite(c->ref_t0) && isfinite(c->ref_T) && all_finite(&c->ref_c[0][0], 18)
+           && all_finite(c->zd_target, 3) && all_finite(c->zd_in, 3) && all_finite(c->z_d, 3)
+           && all_finite(c->zd_dot, 3) && all_finite(c->zd_ddot, 3) && all_finite(c->s, 3)
+           && all_finite(c->width_eff, 3) && all_finite(c->T, ROV_CTRL_NT)
+           && all_finite(c->T_model, ROV_CTRL_NT) && all_finite(c->u, 3) && isfinite(c->sat_scale)
+           && isfinite(c->t_armed) && isfinite(c->t_detect) && isfinite(c->t_isolate)
+           && isfinite(c->fault_estimate) && isfinite(c->isolation_confidence)
+           && all_finite(c->J, ROV_CTRL_NT) && isfinite(c->E_iso) && all_finite(c->d_base, 3)
+           && all_finite(c->r_sbc, 3) && all_finite(c->r_iso, 3) && isfinite(c->r_iso_peak2) && isfinite(c->t_grow) && all_finite(c->cusum, 2) && isfinite(c->h_detect)
+           && isfinite(c->sigma_C);
 }
 
 int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
@@ -660,8 +1069,7 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3])
 {
     rov_ctrl n; /* work on a copy: a non-finite result leaves c as it was */
-    double nu[3];
-    int i;
+    int i, fresh = 0;
     /* memcpy, not assignment: padding is copied too, so a state is byte-for-byte reproducible */
     memcpy(&n, c, sizeof n);
 
@@ -671,37 +1079,53 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
         return -2;
     if (!n.started) {
         /* inputs set after initialisation are a fresh measurement at t0, not a displacement */
+        start_at(&n, t, zp, zd);
+    } else {
+        /* a sensor slower than the step holds its value: only a changed value is a sample,
+         * unless it stays the same for longer than any sensor's period (a noise-free
+         * measurement of a vehicle at rest can repeat to the bit) */
         for (i = 0; i < 3; ++i)
-            n.zp_pred[i] = zp[i];
+            if (zp[i] != n.z_last[i])
+                fresh = 1;
+        if (t - n.t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
+            fresh = 1;
     }
-    /* correction: xi = w + L1 z_p, d_hat = w2 + L2 z_p with the new sample */
+    if (fresh) {
+        update_noise(&n, zp, t - n.t_sample);
+        n.t_sample = t;
+        for (i = 0; i < 3; ++i) {
+            const double R = rov_ctrl_sigma(&n, i) * rov_ctrl_sigma(&n, i);
+            const double nu = i < 2 ? zp[i] - n.zh_pred[i] : wrap_pi(zp[i] - n.zh_pred[i]);
+            correct_axis(&n, i, nu, R);
+        }
+    } else {
+        for (i = 0; i < 3; ++i) {
+            n.zh[i] = n.zh_pred[i];
+            n.xi[i] = n.xi_pred[i];
+        }
+    }
     for (i = 0; i < 3; ++i)
-        nu[i] = zp[i] - n.zp_pred[i];
-    nu[2] = wrap_pi(nu[2]);
-    for (i = 0; i < 3; ++i) {
-        n.xi[i] = n.xi_pred[i] + n.L1 * nu[i];
-        n.d_hat[i] = n.d_pred[i] + n.L2 * nu[i];
-        n.zp_pred[i] = zp[i];
-    }
-    if (n.started && !n.fault_detected)
-        for (i = 0; i < 3; ++i)
-            if (fabs(zd[i] - n.zd_prev[i]) > ROV_ZD_EPS) {
-                /* a set-point move restarts the reaching phase (Assumption 5) */
-                n.armed = 0;
-                n.t_sliding_since = -1.0;
-            }
+        if (fabs(zd[i] - n.zd_in[i]) > ROV_ZD_EPS) {
+            ref_plan(&n, t, zd); /* from the reference state at t: the move starts smoothly */
+            break;
+        }
+    ref_eval(&n, t);
 
-    compute_command(&n, zp, zd); /* s at t, needed by detection */
-    if (n.par.fdi_enabled) {
-        fdi_update(&n, t, h, zp);
-        compute_command(&n, zp, zd); /* with the updated estimates / reconfiguration */
+    if (n.par.fdi_enabled)
+        fdi_update(&n, t, h);
+    for (i = 0; i < 3; ++i) {
+        /* the control compensates the disturbance estimate through a first-order filter of a
+         * few steps (the Q-filter of a disturbance observer): a near-deadbeat estimate fed back
+         * at once, with one step of exchange delay, makes a loop that rings at the Nyquist rate */
+        const double g = h / (h + ROV_QFILTER_STEPS * h);
+        n.d_ctrl[i] += g * (n.d_hat[i] - n.d_ctrl[i]);
     }
-    obs_predict(&n, h);
+    compute_command(&n);
+    predict_mean(&n, h);
+    predict_cov(&n, h);
 
     if (!rov_ctrl_finite(&n))
         return -1;
-    for (i = 0; i < 3; ++i)
-        n.zd_prev[i] = zd[i];
     n.t = t + h;
     n.started = 1;
     memcpy(c, &n, sizeof n);

@@ -1,6 +1,6 @@
-"""The controller has its defaults twice: rov_ctrl_default_params() in controller_c (what the
-harness controller_c/sim_main.c and campaign.py run, so what controller_c/README.md's figures were
-measured with) and the start values of fmus/ROVController/variables.toml (what the FMU runs).
+"""The controller has its defaults twice: rov_ctrl_default_params() in controller_c (what the C
+unit tests and any program linking the core run, so what controller_c/README.md's design figures
+were measured with) and the start values of fmus/ROVController/variables.toml (what the FMU runs).
 They must be the same numbers, or the documented figures do not describe the FMU."""
 
 from __future__ import annotations
@@ -17,9 +17,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # rov_ctrl_params in declaration order (controller_c/rov_controller.h), FMU names for arrays
 _DOUBLES = ["p1", "p2", "p3", "p4", "p5", "p6", "p7", "p8", "p9", "Vcx", "Vcy", "d_a", "T_max",
             "lambda1", "lambda2", "lambda3", "rho1", "rho2", "rho3", "width1", "width2", "width3",
-            "obs_omega", "rho_obs1", "rho_obs2", "rho_obs3", "h_obs_max", "h_comm_max",
-            "s_threshold1", "s_threshold2", "s_threshold3", "t_arm", "iso_window_min", "iso_window_max",
-            "iso_confidence_min", "T_redundant"]
+            "force_noise_xy", "force_noise_yaw", "rho_obs1", "rho_obs2", "rho_obs3", "rho_alarm",
+            "q_dist1", "q_dist2", "q_dist3", "sigma_design1", "sigma_design2", "sigma_design3",
+            "sigma_floor1", "sigma_floor2", "sigma_floor3", "noise_memory", "h_obs_max", "h_comm_max",
+            "ref_v_max", "ref_a_max", "ref_r_max", "ref_alpha_max", "t_arm", "detect_kappa",
+            "detect_kappa_sigma", "detect_h", "base_tau", "t_rearm", "iso_window_min", "iso_window_max",
+            "iso_memory", "iso_z", "iso_confidence_min", "iso_explained_min", "T_redundant"]
 _INTS = ["redundant_thruster", "fdi_enabled", "reconfig_enabled", "reserved"]
 
 
@@ -44,8 +47,8 @@ def core_defaults(tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
 
 
 def test_the_struct_mirror_has_the_c_size(core_defaults: dict[str, float]) -> None:
-    # 36 doubles and 4 ints: no padding, as the header promises (FMU-state bytes all defined)
-    assert ctypes.sizeof(Params) == 36 * 8 + 4 * 4
+    # the doubles and 4 ints: no padding, as the header promises (FMU-state bytes all defined)
+    assert ctypes.sizeof(Params) == len(_DOUBLES) * 8 + 4 * 4
     assert core_defaults["reserved"] == 0
 
 

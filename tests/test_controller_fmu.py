@@ -83,8 +83,8 @@ def test_interface_names_of_the_design_contract(unzipped: Path) -> None:
             assert v[name].causality == "output", name
         assert v["fault_detected"].type == "Boolean" and v["fault_thruster"].type == "Integer"
         assert [float(v[n].start) for n in ("x_ref", "y_ref", "phi_ref")] == [1.0, 1.0, math.radians(30.0)]
-        for name in ("p1", "p9", "Vcx", "Vcy", "d_a", "T_max", "lambda1", "rho3", "obs_omega", "width2",
-                     "s_threshold3", "redundant_thruster", "T_redundant", "fdi_enabled", "reconfig_enabled"):
+        for name in ("p1", "p9", "Vcx", "Vcy", "d_a", "T_max", "lambda1", "rho3", "q_dist1", "width2",
+                     "detect_kappa", "redundant_thruster", "T_redundant", "fdi_enabled", "reconfig_enabled"):
             assert v[name].causality == "parameter", name
         assert float(v["T_redundant"].start) == 500.0 and int(v["redundant_thruster"].start) == 1
         assert all(mv.description for mv in inst.md.modelVariables)
@@ -111,9 +111,9 @@ def test_outputs_after_initialization_are_the_first_command(inst: Instance) -> N
 
 
 @pytest.mark.parametrize("params, name", [
-    ({"lambda1": 0.0}, "lambda1"), ({"obs_omega": -1.0}, "obs_omega"), ({"width3": -0.1}, "width3"),
+    ({"lambda1": 0.0}, "lambda1"), ({"q_dist1": -1.0}, "q_dist1"), ({"width3": -0.1}, "width3"),
     ({"p6": 0.0}, "p6"), ({"T_redundant": 3500.0}, "T_redundant"), ({"h_comm_max": 0.0}, "h_comm_max"),
-    ({"iso_window_min": 0.5, "iso_window_max": 0.2}, "iso_window_max"), ({"s_threshold2": 0.0}, "s_threshold2"),
+    ({"iso_window_min": 0.5, "iso_window_max": 0.2}, "iso_window_max"), ({"detect_h": 0.0}, "detect_h"),
 ])
 def test_invalid_parameters_fail_initialization_naming_them(inst: Instance, params: dict, name: str) -> None:
     inst.fmu.setupExperiment(startTime=0.0)
@@ -215,12 +215,23 @@ def test_instances_do_not_share_state(unzipped: Path) -> None:
             i.free()
 
 
-def test_detection_and_isolation_are_logged_as_events(inst: Instance) -> None:
+def test_alarm_and_isolation_are_logged_as_events(inst: Instance) -> None:
+    """Closed loop with the independent Python plant (cosim/pyplant.py), T2 stuck at 2000 N at 3 s."""
+    from cosim.pyplant import PythonPlant
+    plant = PythonPlant()
+    plant.setup(0.0, 10.0, {"fault_thruster": 2, "fault_type": 1, "fault_time": 3.0, "fault_value": 2000.0})
+    plant.exit_initialization()
     inst.init()
-    _drive(inst, 0.0, 400, fault_at=3.0)
+    for k in range(500):
+        t = k * H
+        inst.set(x=plant.get_value("x_meas"), y=plant.get_value("y_meas"), phi=plant.get_value("phi_meas"))
+        inst.fmu.doStep(t, H)
+        for j, T in enumerate(inst.get("T1", "T2", "T3", "T4"), start=1):
+            plant.set_value(f"T{j}", T)
+        plant.do_step(t, H)
     assert inst.get("fault_detected", "fault_thruster") == [True, 2]
-    assert 3.0 < inst.get1("t_detect") < 3.1 and inst.get1("t_isolate") < 3.5
+    assert 3.0 < inst.get1("t_detect") < 3.1 and inst.get1("t_isolate") < 3.3
     events = [r.message for r in inst.log.records if r.category == "logEvents"]
-    assert any("fault detected at t = " in m for m in events), inst.log.text()
+    assert any("alarm at t = " in m for m in events), inst.log.text()
     assert any("isolated at t = " in m and "confidence" in m for m in events), inst.log.text()
     assert not inst.log.errors()

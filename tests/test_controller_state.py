@@ -17,19 +17,21 @@ from pathlib import Path
 import pytest
 
 from fmi_support import Instance, expect_error, extract, fmu_path
+from test_controller_defaults import _DOUBLES
 
 MODEL = "ROVController"
 H = 0.01
 
 # Layout of the controller block (controller_fmu.c ctrl_model = rov_ctrl, then zp[3], zd[3]):
-# rov_ctrl starts with rov_ctrl_params (36 doubles: T_redundant is the last, then the ints
-# redundant_thruster, fdi_enabled, reconfig_enabled, reserved) and ends with 8 ints.
-PAR_H_OBS_MAX = 26 * 8
-PAR_T_REDUNDANT = 35 * 8
-PAR_REDUNDANT_THRUSTER = 36 * 8
-INTS_FROM_END = 48 + 8 * 4  # started armed fault_detected fault_thruster n_iso hist_count hist_next reconfigured
-INT_NAMES = ("started", "armed", "fault_detected", "fault_thruster", "n_iso", "hist_count", "hist_next",
-             "reconfigured")
+# rov_ctrl starts with rov_ctrl_params (the doubles of test_controller_defaults._DOUBLES, T_redundant
+# the last, then the ints redundant_thruster, fdi_enabled, reconfig_enabled, reserved) and ends
+# with 8 ints.
+PAR_H_OBS_MAX = _DOUBLES.index("h_obs_max") * 8
+PAR_T_REDUNDANT = _DOUBLES.index("T_redundant") * 8
+PAR_REDUNDANT_THRUSTER = len(_DOUBLES) * 8
+INTS_FROM_END = 48 + 8 * 4
+INT_NAMES = ("started", "armed", "fault_detected", "fault_thruster", "n_iso", "reconfigured", "n_alarms",
+             "n_unexplained")
 
 
 def _fnv1a(data: bytes, h: int = 14695981039346656037) -> int:
@@ -89,7 +91,7 @@ def _serialized(inst: Instance) -> StateBytes:
     # the layout this test assumes, checked on the real block
     assert struct.unpack_from("<6d", s.b, s.model_off + s.model_size - 48) == pytest.approx(
         (0.2, -0.1, 0.05, 1.0, 1.0, math.radians(30.0)))
-    assert s.get_int("started") == 1 and s.get_int("hist_count") >= 1
+    assert s.get_int("started") == 1 and s.get_int("fault_thruster") == 0 and s.get_int("n_alarms") == 0
     assert s.get_par(PAR_T_REDUNDANT, "<d") == 500.0 and s.get_par(PAR_REDUNDANT_THRUSTER, "<i") == 1
     assert s.get_par(PAR_H_OBS_MAX, "<d") == 1e-3
     return s
@@ -106,8 +108,8 @@ def test_an_untouched_re_checksummed_block_is_restored(inst: Instance) -> None:
 @pytest.mark.parametrize("field,value", [
     ("reconfigured", 1),          # reconfigured with fault_thruster 0: command indexes T[-1]
     ("fault_thruster", 9),        # isolated thruster 9 of 4
-    ("hist_next", 1000),          # history ring index beyond ROV_CTRL_HIST
-    ("hist_count", -3),
+    ("n_alarms", -1),             # negative counts
+    ("n_unexplained", -3),
     ("armed", 2),
 ])
 def test_impossible_controller_bookkeeping_is_refused(inst: Instance, field: str, value: int) -> None:

@@ -70,7 +70,9 @@ def test_paper_run_summary_meets_the_paper_figures(paper: Path) -> None:
         assert e["x_m"] <= 0.01 and e["y_m"] <= 0.01 and e["phi_deg"] <= 0.5
     assert s["recovery_time_s"] is not None and s["recovery_time_s"] <= 100.0
     assert 2000.0 <= s["peak_thrust_N"] <= 3000.0
-    assert s["thrust"]["T1"]["commanded_pre_fault_mean_N"] == pytest.approx(500.0, abs=1e-6)
+    # T1 is the redundant thruster held at 500 N; it takes a quarter of the compensation of the
+    # disturbance's change over its slow baseline (controller_c/README.md, Isolation)
+    assert s["thrust"]["T1"]["commanded_pre_fault_mean_N"] == pytest.approx(500.0, abs=5.0)
     assert s["wall_time_s"] > 0 and s["us_per_step"] > 0
     assert all(v is True for v in s["checks"].values()), s["checks"]
 
@@ -190,7 +192,9 @@ def test_engine_subcommand_runs_the_ssp_elsewhere(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     cols = read_csv(out)
     assert len(cols["time"]) == 200 and cols["time"][-1] == pytest.approx(2.0)
-    assert cols["plant.x"][-1] > 0.05   # moving towards the set point
+    # on the reference model's quintic towards x_ref = 1 m: 2 s of its 12.8 s, 10u^3 - 15u^4 + 6u^5
+    u = 2.0 / 12.8
+    assert cols["plant.x"][-1] == pytest.approx(10 * u**3 - 15 * u**4 + 6 * u**5, abs=2e-3)
 
 
 @needs_fmus

@@ -31,21 +31,42 @@ static void params_of(const ROVController_vars *v, rov_ctrl_params *par) {
     par->width[0] = v->width1;
     par->width[1] = v->width2;
     par->width[2] = v->width3;
-    par->obs_omega = v->obs_omega;
+    par->force_noise[0] = v->force_noise_xy;
+    par->force_noise[1] = v->force_noise_yaw;
     par->rho_obs[0] = v->rho_obs1;
     par->rho_obs[1] = v->rho_obs2;
     par->rho_obs[2] = v->rho_obs3;
+    par->rho_alarm = v->rho_alarm;
+    par->q_dist[0] = v->q_dist1;
+    par->q_dist[1] = v->q_dist2;
+    par->q_dist[2] = v->q_dist3;
+    par->sigma_design[0] = v->sigma_design1;
+    par->sigma_design[1] = v->sigma_design2;
+    par->sigma_design[2] = v->sigma_design3;
+    par->sigma_floor[0] = v->sigma_floor1;
+    par->sigma_floor[1] = v->sigma_floor2;
+    par->sigma_floor[2] = v->sigma_floor3;
+    par->noise_memory = v->noise_memory;
     par->h_obs_max = v->h_obs_max;
     par->h_comm_max = v->h_comm_max;
+    par->ref_v_max = v->ref_v_max;
+    par->ref_a_max = v->ref_a_max;
+    par->ref_r_max = v->ref_r_max;
+    par->ref_alpha_max = v->ref_alpha_max;
     par->fdi_enabled = v->fdi_enabled != 0;
     par->reconfig_enabled = v->reconfig_enabled != 0;
-    par->s_threshold[0] = v->s_threshold1;
-    par->s_threshold[1] = v->s_threshold2;
-    par->s_threshold[2] = v->s_threshold3;
     par->t_arm = v->t_arm;
+    par->detect_kappa = v->detect_kappa;
+    par->detect_kappa_sigma = v->detect_kappa_sigma;
+    par->detect_h = v->detect_h;
+    par->base_tau = v->base_tau;
+    par->t_rearm = v->t_rearm;
     par->iso_window_min = v->iso_window_min;
     par->iso_window_max = v->iso_window_max;
+    par->iso_memory = v->iso_memory;
+    par->iso_z = v->iso_z;
     par->iso_confidence_min = v->iso_confidence_min;
+    par->iso_explained_min = v->iso_explained_min;
     par->redundant_thruster = v->redundant_thruster;
     par->T_redundant = v->T_redundant;
 }
@@ -86,9 +107,10 @@ static int ctrl_init(fmu_ctx *ctx, void *model, const void *vars, double t0, cha
     if (inputs_finite(m, msg, msg_len) != 0) return -1;
     /* finite but huge inputs (DBL_MAX) overflow the command to NaN: refuse them by name (H3) */
     if (rov_ctrl_init_checked(&m->c, &par, t0, m->zp, m->zd, msg, msg_len) != 0) return -1;
-    fmu_log_event(ctx, "controller initialised at t = %g s: observer gains L1 = %g 1/s, L2 = %g 1/s^2, "
-                  "redundant thruster T%d at %g N, FDI %s, reconfiguration %s",
-                  t0, m->c.L1, m->c.L2, par.redundant_thruster, par.T_redundant,
+    fmu_log_event(ctx, "controller initialised at t = %g s: measurement noise assumed %g m, %g m, %g rad "
+                  "until estimated, redundant thruster T%d at %g N, FDI %s, reconfiguration %s",
+                  t0, par.sigma_design[0], par.sigma_design[1], par.sigma_design[2],
+                  par.redundant_thruster, par.T_redundant,
                   par.fdi_enabled ? "on" : "off", par.reconfig_enabled ? "on" : "off");
     return 0;
 }
@@ -142,11 +164,28 @@ static void ctrl_outputs(const void *model, void *vars, double t) {
     v->d_hat1 = m->c.d_hat[0];
     v->d_hat2 = m->c.d_hat[1];
     v->d_hat3 = m->c.d_hat[2];
+    v->x_d = m->c.z_d[0];
+    v->y_d = m->c.z_d[1];
+    v->phi_d = m->c.z_d[2];
+    v->ref_arrived = rov_ctrl_ref_arrived(&m->c);
+    v->x_hat = m->c.zh[0];
+    v->y_hat = m->c.zh[1];
+    v->phi_hat = m->c.zh[2];
+    v->sigma_x_hat = rov_ctrl_sigma(&m->c, 0);
+    v->sigma_y_hat = rov_ctrl_sigma(&m->c, 1);
+    v->sigma_phi_hat = rov_ctrl_sigma(&m->c, 2);
+    v->residual_S = m->c.r_sbc[0];
+    v->residual_B = m->c.r_sbc[1];
+    v->residual_C = m->c.r_sbc[2];
+    v->cusum = m->c.cusum[0] > m->c.cusum[1] ? m->c.cusum[0] : m->c.cusum[1];
+    v->fdi_state = rov_ctrl_fdi_state(&m->c);
+    v->n_alarms = m->c.n_alarms;
+    v->n_unexplained = m->c.n_unexplained;
 }
 
 static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg, size_t msg_len) {
     ctrl_model *m = (ctrl_model *)model;
-    const int was_detected = m->c.fault_detected, was_isolated = m->c.fault_thruster;
+    const int was_alarms = m->c.n_alarms, was_unexplained = m->c.n_unexplained, was_isolated = m->c.fault_thruster;
     if (inputs_finite(m, msg, msg_len) != 0) return -1;
     if (!m->c.started && !rov_ctrl_finite(&m->c)) {
         /* inputs set after initialisation made the initial command non-finite: say which */
@@ -156,9 +195,9 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     }
     const int rc = rov_ctrl_step(&m->c, t, h, m->zp, m->zd);
     if (rc == -2) {
-        snprintf(msg, msg_len, "communicationStepSize %g s exceeds h_comm_max = %g s: the observer "
-                 "(obs_omega = %g 1/s) and the boundary layer are tuned for sampled operation up to "
-                 "h_comm_max (raise it at your own risk)", h, m->c.par.h_comm_max, m->c.par.obs_omega);
+        snprintf(msg, msg_len, "communicationStepSize %g s exceeds h_comm_max = %g s: the filter, the "
+                 "detection and the boundary layer are verified for sampled operation up to h_comm_max "
+                 "(raise it at your own risk)", h, m->c.par.h_comm_max);
         return -1;
     }
     if (rc != 0) {
@@ -167,9 +206,13 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
                  m->zp[1], m->zp[2], m->zd[0], m->zd[1], m->zd[2]);
         return -1;
     }
-    if (!was_detected && m->c.fault_detected)
-        fmu_log_event(ctx, "fault detected at t = %.17g s (s = [%g, %g, %g])", m->c.t_detect, m->c.s[0],
-                      m->c.s[1], m->c.s[2]);
+    if (m->c.n_alarms != was_alarms)
+        fmu_log_event(ctx, "alarm at t = %.17g s (yaw-moment residual %g N, CUSUM threshold %g N s)",
+                      m->c.t_detect, m->c.r_sbc[2], m->c.h_detect);
+    if (m->c.n_unexplained != was_unexplained)
+        fmu_log_event(ctx, "alarm of t = %.17g s cleared at t = %.17g s: not a single-thruster fault "
+                      "(confidence %.3f); detection re-armed after %g s", m->c.t_detect, t + h,
+                      m->c.isolation_confidence, m->c.par.t_rearm);
     if (!was_isolated && m->c.fault_thruster != 0)
         fmu_log_event(ctx, "thruster T%d isolated at t = %.17g s (confidence %.4f, estimated thrust %g N)%s",
                       m->c.fault_thruster, m->c.t_isolate, m->c.isolation_confidence, m->c.fault_estimate,

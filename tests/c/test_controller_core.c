@@ -3,8 +3,10 @@
  * the thrust map against hand-derived values, allocation (redundant thruster held, demanded force
  * produced, saturation within T_max keeping the direction), the step contract (state untouched on
  * bad input, Gauss-Seidel semantics), the observer against a model integrated here (exact
- * velocities recovered without differentiation, a constant disturbance estimated, bounded error),
- * and detection/isolation/reconfiguration of a stuck thruster of every index in that model.
+ * velocities recovered without differentiation, a constant disturbance estimated), the noise
+ * estimate and the gains and covariances that follow from it, detection/isolation/reconfiguration
+ * of a stuck thruster of every index, an unexplained disturbance cleared before a real fault, the
+ * reference model of a move (limits, arrival, detection kept armed).
  * Built and run by tests/test_controller_core.py; one line per failed check, exit 1 on failure.
  */
 #include "rov_controller.h"
@@ -127,11 +129,16 @@ static void test_params(void)
         double value;
     } cases[] = {
         {"lambda1", &bad.lambda[0], 0.0}, {"lambda3", &bad.lambda[2], -1.0},
-        {"obs_omega", &bad.obs_omega, 0.0}, {"width2", &bad.width[1], -0.1},
+        {"q_dist2", &bad.q_dist[1], 0.0}, {"width2", &bad.width[1], -0.1},
+        {"sigma_floor3", &bad.sigma_floor[2], 0.0}, {"sigma_design1", &bad.sigma_design[0], -0.01},
+        {"noise_memory", &bad.noise_memory, 0.0}, {"ref_a_max", &bad.ref_a_max, 0.0},
+        {"ref_r_max", &bad.ref_r_max, -1.0}, {"detect_h", &bad.detect_h, 0.0},
+        {"base_tau", &bad.base_tau, NAN}, {"iso_memory", &bad.iso_memory, 0.0},
+        {"force_noise_yaw", &bad.force_noise[1], 0.0}, {"iso_explained_min", &bad.iso_explained_min, 2.0},
         {"rho_obs3", &bad.rho_obs[2], NAN}, {"rho1", &bad.rho[0], -1.0},
         {"p1", &bad.p1, 0.0}, {"p6", &bad.p6, -5.0}, {"d_a", &bad.d_a, 0.0},
         {"T_max", &bad.T_max, 0.0}, {"h_obs_max", &bad.h_obs_max, 0.0},
-        {"h_comm_max", &bad.h_comm_max, -1.0}, {"s_threshold3", &bad.s_threshold[2], 0.0},
+        {"h_comm_max", &bad.h_comm_max, -1.0}, {"detect_kappa", &bad.detect_kappa, 0.0},
         {"Vcx", &bad.Vcx, INFINITY}, {"iso_window_min", &bad.iso_window_min, 0.0},
         {"iso_confidence_min", &bad.iso_confidence_min, 1.5},
         {"T_redundant", &bad.T_redundant, 3500.0},
@@ -197,12 +204,13 @@ static void test_check_state(void)
     bad.fault_thruster = 2; /* isolated but never detected */
     CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "isolated without detection accepted");
     bad = c;
-    bad.hist_next = ROV_CTRL_HIST;
-    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "history"),
-          "hist_next out of range: %s", msg);
+    bad.n_alarms = -1;
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "counts"),
+          "n_alarms -1: %s", msg);
     bad = c;
-    bad.hist_count = -1;
-    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "hist_count -1 accepted");
+    bad.P[2][5] = -1.0; /* a negative variance would give a NaN gain */
+    CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0 && strstr(msg, "variance"),
+          "negative variance: %s", msg);
     bad = c;
     bad.armed = 7;
     CHECK(rov_ctrl_check_state(&bad, msg, sizeof msg) != 0, "armed 7 accepted");
@@ -269,11 +277,15 @@ static void test_init_allocation(void)
     /* far from the set point the demand saturates: within T_max, one at the bound, u = map(T) */
     rov_ctrl_default_params(&par);
     par.rho[0] = par.rho[1] = 3.0; /* a robust term beyond what the thrusters can give */
+    /* a reference model so fast that the reference is at the set point after one step */
+    par.ref_v_max = par.ref_a_max = par.ref_r_max = par.ref_alpha_max = 1e9;
     {
         const double far[3] = {-50.0, 80.0, -2.0};
         const double zp[3] = {0.0, 0.0, 0.0};
         double Fu[3];
         rov_ctrl_init(&c, &par, 0.0, zp, far);
+        CHECK(rov_ctrl_step(&c, 0.0, 0.01, zp, far) == 0 && rov_ctrl_step(&c, 0.01, 0.01, zp, far) == 0,
+              "steps");
         CHECK(c.sat_scale < 1.0, "no saturation for a 94 m error (scale %g)", c.sat_scale);
         CHECK(c.T[0] == 500.0, "redundant thruster not honoured under saturation: %g", c.T[0]);
         {
@@ -328,7 +340,36 @@ static void test_step_contract(void)
     }
 }
 
-static void test_observer(void)
+/* zero-mean unit normal, reproducible (the test must not depend on libc's rand) */
+static double test_normal(unsigned long long *state)
+{
+    double u[2];
+    int i;
+    for (i = 0; i < 2; ++i) {
+        *state = *state * 6364136223846793005ULL + 1442695040888963407ULL;
+        u[i] = ((double)(*state >> 11) + 0.5) / 9007199254740992.0;
+    }
+    return sqrt(-2.0 * log(u[0])) * cos(2.0 * M_PI * u[1]);
+}
+
+/* Gauss-Seidel loop at 10 ms with measurement noise sigma_xy, sigma_phi on the model above. */
+static void noisy_loop(rov_ctrl *c, model *m, double t0, double t1, const double zd[3], double z[6],
+                       double sxy, double sphi, unsigned long long *rng)
+{
+    const double h = 0.01;
+    long n;
+    for (n = lround(t0 / h); n < lround(t1 / h); ++n) {
+        const double t = n * h;
+        double zm[3];
+        zm[0] = z[0] + sxy * test_normal(rng);
+        zm[1] = z[1] + sxy * test_normal(rng);
+        zm[2] = z[2] + sphi * test_normal(rng);
+        CHECK(rov_ctrl_step(c, t, h, zm, zd) == 0, "step at t = %g", t);
+        model_step(m, z, c->T, h);
+    }
+}
+
+static void test_filter(void)
 {
     rov_ctrl_params par;
     rov_ctrl c;
@@ -336,26 +377,82 @@ static void test_observer(void)
     loop_stats st;
     const double zd[3] = {1.0, 1.0, M_PI / 6};
     rov_ctrl_default_params(&par);
-    /* exact model: the velocity estimates converge to the model's velocities */
+    /* exact model, no noise: the velocity estimates converge to the model's velocities */
     model_nominal(&m);
     closed_loop(&c, &par, &m, 40.0, 5.0, zd, &st);
-    CHECK(st.e_max[0] < 1e-5 && st.e_max[1] < 1e-5 && st.e_max[2] < 1e-5,
+    CHECK(st.e_max[0] < 1e-4 && st.e_max[1] < 1e-4 && st.e_max[2] < 1e-4,
           "observation error with the exact model: %g %g %g", st.e_max[0], st.e_max[1], st.e_max[2]);
     CHECK(st.err_end[0] < 1e-4 && st.err_end[1] < 1e-4 && st.err_end[2] < 1e-4,
           "not regulated: %g %g %g", st.err_end[0], st.err_end[1], st.err_end[2]);
     CHECK(st.T_abs_max <= par.T_max, "|T| = %g", st.T_abs_max);
-    CHECK(!c.fault_detected && c.armed, "detected %d armed %d", c.fault_detected, c.armed);
-    /* a constant unmodelled force within the bound is estimated (integral action: no offset) */
+    CHECK(!c.fault_detected && c.armed && c.n_alarms == 0, "detected %d armed %d alarms %d",
+          c.fault_detected, c.armed, c.n_alarms);
+    /* without noise the noise estimate forgets the design point (5 s memory) */
+    CHECK(rov_ctrl_sigma(&c, 0) < 1e-3 && rov_ctrl_sigma(&c, 2) < 1e-4, "noise estimate %g m, %g rad",
+          rov_ctrl_sigma(&c, 0), rov_ctrl_sigma(&c, 2));
+    /* a constant unmodelled force is estimated (integral action: no offset) */
     model_nominal(&m);
     m.F_extra[0] = 150.0;
     m.F_extra[2] = -40.0;
     closed_loop(&c, &par, &m, 40.0, 5.0, zd, &st);
-    CHECK_CLOSE(c.d_hat[0], 150.0 / 3000.0, 1e-6, "d_hat1 of a 150 N force");
-    CHECK_CLOSE(c.d_hat[2], -40.0 / 1000.0, 1e-6, "d_hat3 of a -40 N m moment");
+    CHECK_CLOSE(c.d_hat[0], 150.0 / 3000.0, 1e-5, "d_hat1 of a 150 N force");
+    CHECK_CLOSE(c.d_hat[2], -40.0 / 1000.0, 1e-5, "d_hat3 of a -40 N m moment");
     CHECK(st.err_end[0] < 1e-4 && st.err_end[2] < 1e-4, "offset with a constant force: %g %g",
           st.err_end[0], st.err_end[2]);
-    CHECK(st.e_max[0] < 1e-4 && st.e_max[2] < 1e-4, "observation error: %g %g", st.e_max[0], st.e_max[2]);
-    CHECK(!c.fault_detected, "a force within the uncertainty bound was taken for a fault");
+    CHECK(c.n_alarms == 0, "a 40 N m moment (under a tenth of kappa) raised an alarm");
+}
+
+/* The filter measures the sensor it is connected to: the noise estimate, the gains that follow
+ * from it (smaller with more noise), the estimate's noise (the Kalman filter's own covariance is
+ * honest), and no alarm and no saturation at the design point or at 5 cm / 0.5 deg. */
+static void test_noise(void)
+{
+    const double zd[3] = {1.0, 1.0, M_PI / 6};
+    const double sx[3] = {0.005, 0.02, 0.05}, sp[3] = {0.05, 0.1, 0.5};
+    double gain_prev = 1e300;
+    int j;
+    for (j = 0; j < 3; ++j) {
+        rov_ctrl_params par;
+        rov_ctrl c;
+        model m;
+        unsigned long long rng = 12345u + (unsigned)j;
+        double z[6] = {0, 0, 0, 0, 0, 0}, err2 = 0.0, var_pred = 0.0, T_abs = 0.0;
+        const double sphi = sp[j] * M_PI / 180.0, h = 0.01;
+        long n, nn = 0;
+        int i;
+        rov_ctrl_default_params(&par);
+        model_nominal(&m);
+        rov_ctrl_init(&c, &par, 0.0, z, zd);
+        noisy_loop(&c, &m, 0.0, 30.0, zd, z, sx[j], sphi, &rng);
+        CHECK(fabs(rov_ctrl_sigma(&c, 0) / sx[j] - 1.0) < 0.15 && fabs(rov_ctrl_sigma(&c, 2) / sphi - 1.0) < 0.15,
+              "sigma %g cm / %g deg: estimated %g m, %g rad", sx[j] * 100, sp[j], rov_ctrl_sigma(&c, 0),
+              rov_ctrl_sigma(&c, 2));
+        /* the steady-state gain on the disturbance falls as the noise grows */
+        CHECK(c.P[0][2] / (c.P[0][0] + c.R_hat[0]) < gain_prev, "the disturbance gain did not fall with the noise");
+        gain_prev = c.P[0][2] / (c.P[0][0] + c.R_hat[0]);
+        for (n = 0; n < 2000; ++n) { /* 20 s more, scoring the velocity estimate against P */
+            const double t = 30.0 + n * h;
+            double zm[3];
+            zm[0] = z[0] + sx[j] * test_normal(&rng);
+            zm[1] = z[1] + sx[j] * test_normal(&rng);
+            zm[2] = z[2] + sphi * test_normal(&rng);
+            CHECK(rov_ctrl_step(&c, t, h, zm, zd) == 0, "step");
+            err2 += (z[3] - c.xi[0]) * (z[3] - c.xi[0]);
+            var_pred += c.P[0][3];
+            nn++;
+            for (i = 0; i < 4; ++i)
+                T_abs = fabs(c.T[i]) > T_abs ? fabs(c.T[i]) : T_abs;
+            model_step(&m, z, c.T, h);
+        }
+        /* the velocity error's variance is what the filter claims, within a factor 2 (the
+         * claim includes the random-walk disturbance model, the truth has none: not larger) */
+        CHECK(err2 / nn < 2.0 * var_pred / nn && err2 / nn > 0.1 * var_pred / nn,
+              "sigma %g: velocity error variance %g, filter's %g", sx[j], err2 / nn, var_pred / nn);
+        CHECK(c.n_alarms == 0, "sigma %g cm: %d alarms without a fault (last at %g s)", sx[j] * 100, c.n_alarms, c.t_detect);
+        CHECK(T_abs < par.T_max, "sigma %g cm: thrust saturates (%g N)", sx[j] * 100, T_abs);
+        CHECK(fabs(z[0] - zd[0]) < 5 * sx[j] && fabs(z[2] - zd[2]) < 5 * sphi + 1e-3, "sigma %g: off by %g m, %g rad",
+              sx[j], z[0] - zd[0], z[2] - zd[2]);
+    }
 }
 
 static void test_fdi(int quick)
@@ -389,7 +486,7 @@ static void test_fdi(int quick)
                   "T%d %+d: t_detect = %g", k, sgn, c.t_detect);
             CHECK(c.fault_thruster == k, "T%d %+d: isolated T%d", k, sgn, c.fault_thruster);
             CHECK(c.t_isolate <= 20.5, "T%d: t_isolate = %g", k, c.t_isolate);
-            CHECK(c.isolation_confidence > 0.9, "T%d: confidence %g", k, c.isolation_confidence);
+            CHECK(c.isolation_confidence >= 0.8, "T%d: confidence %g", k, c.isolation_confidence);
             CHECK_CLOSE(c.fault_estimate, 1500.0 * sgn, 5.0, "fault_estimate");
             CHECK(c.T[k - 1] == 0.0, "failed thruster still commanded: %g", c.T[k - 1]);
             if (k != par.redundant_thruster)
@@ -401,25 +498,76 @@ static void test_fdi(int quick)
     }
 }
 
-static void test_setpoint_move_disarms(void)
+/* The residual's CUSUM fires on the yaw-moment change of a thruster fault and on nothing else;
+ * an alarm no thruster explains is cleared, detection re-armed, and a later fault isolated. */
+static void test_unexplained_then_fault(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c;
+    model m;
+    const double zd[3] = {1.0, 1.0, M_PI / 6}, h = 0.01;
+    double z[6] = {0, 0, 0, 0, 0, 0};
+    long n;
+    rov_ctrl_default_params(&par);
+    model_nominal(&m);
+    rov_ctrl_init(&c, &par, 0.0, z, zd);
+    for (n = 0; n < 6000; ++n) {
+        const double t = n * h;
+        if (n == 2000)
+            m.F_extra[2] = 900.0; /* a pure yaw moment: no thruster's signature */
+        if (n == 4000) {
+            m.stuck = 3;
+            m.T_stuck = 2000.0;
+        }
+        CHECK(rov_ctrl_step(&c, t, h, z, zd) == 0, "step");
+        if (n == 3500) {
+            CHECK(c.n_alarms >= 1 && c.n_unexplained == c.n_alarms && !c.fault_detected && c.fault_thruster == 0,
+                  "yaw moment: alarms %d, unexplained %d, detected %d, isolated T%d", c.n_alarms,
+                  c.n_unexplained, c.fault_detected, c.fault_thruster);
+            CHECK(c.armed && rov_ctrl_fdi_state(&c) == ROV_FDI_MONITORING, "not re-armed after the clear");
+        }
+        model_step(&m, z, c.T, h);
+    }
+    CHECK(c.fault_thruster == 3 && c.t_detect > 40.0 && c.t_detect < 40.1 && c.t_isolate < 40.4,
+          "T3 after an unexplained alarm: isolated T%d, detect %g, isolate %g", c.fault_thruster, c.t_detect,
+          c.t_isolate);
+}
+
+/* A set-point move follows the reference model: within its speed and acceleration, detection
+ * stays armed, and the vehicle arrives on time. */
+static void test_move(void)
 {
     rov_ctrl_params par;
     rov_ctrl c;
     model m;
     loop_stats st;
-    const double zd[3] = {1.0, 1.0, M_PI / 6}, zd2[3] = {1.5, 1.0, M_PI / 6};
-    double z[6] = {1.0, 1.0, M_PI / 6, 0, 0, 0};
+    const double zd[3] = {1.0, 1.0, M_PI / 6}, zd2[3] = {4.0, -3.0, -M_PI / 3}, h = 0.01;
+    double z[6] = {0, 0, 0, 0, 0, 0}, v_max = 0.0, a_max = 0.0, r_max = 0.0, T_move;
+    long n;
     rov_ctrl_default_params(&par);
     model_nominal(&m);
-    closed_loop(&c, &par, &m, 10.0, 5.0, zd, &st);
-    CHECK(c.armed, "not armed after 10 s");
-    (void)z;
-    {
-        const double zp[3] = {1.0, 1.0, M_PI / 6};
-        CHECK(rov_ctrl_step(&c, 10.0, 0.01, zp, zd2) == 0, "step");
-        CHECK(!c.armed && !c.fault_detected, "a set-point move: armed %d detected %d", c.armed,
-              c.fault_detected);
+    closed_loop(&c, &par, &m, 40.0, 5.0, zd, &st);
+    memcpy(z, (double[6]){1.0, 1.0, M_PI / 6, 0, 0, 0}, sizeof z);
+    for (n = 4000; n < 10000; ++n) {
+        const double t = n * h;
+        CHECK(rov_ctrl_step(&c, t, h, z, zd2) == 0, "step");
+        if (n == 4000) {
+            T_move = c.ref_T;
+            /* the rest-to-rest quintic's duration for 5 m within v_max and a_max */
+            CHECK_CLOSE(T_move, fmax(1.875 * 5.0 / par.ref_v_max, sqrt(5.773502691896258 * 5.0 / par.ref_a_max)),
+                        1e-9, "trajectory duration");
+        }
+        v_max = fmax(v_max, hypot(c.zd_dot[0], c.zd_dot[1]));
+        a_max = fmax(a_max, hypot(c.zd_ddot[0], c.zd_ddot[1]));
+        r_max = fmax(r_max, fabs(c.zd_dot[2]));
+        CHECK(c.armed && c.n_alarms == 0, "t = %g: armed %d, alarms %d during the move", t, c.armed, c.n_alarms);
+        model_step(&m, z, c.T, h);
     }
+    CHECK(v_max <= par.ref_v_max * (1 + 1e-9) && a_max <= par.ref_a_max * 1.01 && r_max <= par.ref_r_max,
+          "reference beyond its limits: %g m/s, %g m/s2, %g rad/s", v_max, a_max, r_max);
+    CHECK(rov_ctrl_ref_arrived(&c) && fabs(z[0] - 4.0) < 1e-3 && fabs(z[1] + 3.0) < 1e-3
+              && fabs(z[2] + M_PI / 3) < 1e-3,
+          "not arrived: %g %g %g", z[0], z[1], z[2]);
 }
 
 static void test_yaw_wrap(void)
@@ -430,16 +578,14 @@ static void test_yaw_wrap(void)
     const double z1[3] = {0.0, 0.0, -179.0 * M_PI / 180.0};
     double z2[3] = {0.0, 0.0, -179.0 * M_PI / 180.0 + 2.0 * M_PI};
     rov_ctrl_default_params(&par);
-    /* -179 deg is 2 deg from +179 deg: the yaw error is taken the short way round */
+    /* -179 deg is 2 deg from +179 deg: the reference turns the short way round */
     rov_ctrl_init(&c, &par, 0.0, z1, zd);
     CHECK(rov_ctrl_step(&c, 0.0, 0.01, z1, zd) == 0, "step");
-    CHECK_CLOSE(c.s[2], par.lambda[2] * (2.0 * M_PI / 180.0), 1e-12, "s3 across +-pi");
+    CHECK_CLOSE(c.zd_target[2], -181.0 * M_PI / 180.0, 1e-12, "yaw target across +-pi");
     /* a measured yaw that wraps by 2 pi between samples is not a rotation */
     memcpy(&d, &c, sizeof d);
     CHECK(rov_ctrl_step(&c, 0.01, 0.01, z1, zd) == 0 && rov_ctrl_step(&d, 0.01, 0.01, z2, zd) == 0, "steps");
     CHECK_CLOSE(c.xi[2], d.xi[2], 1e-9, "xi3 after a 2 pi wrap of the measurement");
-    /* (the command may differ: eq. (1)'s p8 sin((phi - phi_c)/2) is not 2 pi-periodic, so the
-     * nominal model is evaluated at the yaw as measured) */
     z2[2] -= 4.0 * M_PI;
     CHECK(rov_ctrl_step(&d, 0.02, 0.01, z2, zd) == 0, "step");
     CHECK(fabs(d.xi[2]) < 1.0, "xi3 = %g after a -4 pi wrap", d.xi[2]);
@@ -532,9 +678,11 @@ int main(int argc, char **argv)
     test_thrust_map();
     test_init_allocation();
     test_step_contract();
-    test_observer();
+    test_filter();
+    test_noise();
     test_fdi(quick);
-    test_setpoint_move_disarms();
+    test_unexplained_then_fault();
+    test_move();
     test_yaw_wrap();
     test_huge_inputs();
     return check_summary();
