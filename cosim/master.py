@@ -41,8 +41,8 @@ from .component import Component, Kind
 from .errors import CosimError, FMUError, SystemDescriptionError
 from .system import Connection
 
-__all__ = ["Master", "RunResult", "StepPlan", "Op", "SteppingBackend", "PythonBackend", "Exchange",
-           "EXCHANGES", "register_backend", "BACKENDS"]
+__all__ = ["Master", "RunResult", "StepPlan", "Op", "SteppingBackend", "PythonBackend", "Supervisor",
+           "Exchange", "EXCHANGES", "register_backend", "BACKENDS"]
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,12 @@ class StepOutcome:
 
 
 class SteppingBackend(ABC):
-    """Advances a :class:`StepPlan` from step ``n0`` to ``n1`` and records into its buffers."""
+    """Advances a :class:`StepPlan` from step ``n0`` to ``n1`` and records into its buffers.
+
+    The buffers are a window on the run: row 0 holds step ``n0`` (the master puts it there), step
+    ``n`` writes row ``n - n0 + 1``; ``n1 - n0`` must be below the number of rows. Time is still
+    ``t0 + n*h`` from the absolute step counter, so the window changes no value.
+    """
 
     name = "abstract"
 
@@ -114,6 +119,33 @@ class SteppingBackend(ABC):
     @abstractmethod
     def advance(self, n0: int, n1: int) -> StepOutcome:
         """Run steps ``n0 .. n1-1``. Must not raise for FMU errors or Ctrl-C: report them."""
+
+
+class Supervisor(ABC):
+    """Acts between macro steps on what the run recorded: set-point changes of a mission,
+    a schedule of tunable parameters. The master splits the stepping at the steps it names, so
+    both backends see the very same calls (its actions are plain fmi2Set* between two steps).
+    """
+
+    def needs(self) -> dict[str, list[str]]:
+        """Variables per instance the supervisor reads (added to the record buffers)."""
+        return {}
+
+    @abstractmethod
+    def bind(self, components: dict[str, Component], columns: dict[str, int], t0: float, h: float,
+             n_steps: int) -> None:
+        """Called once after initialization; ``columns`` maps ``"<instance>.<variable>"`` to its
+        column of the Real buffer."""
+
+    @abstractmethod
+    def next_stop(self, n: int) -> int:
+        """The latest step (> ``n``) the loop may reach before it must call :meth:`update`."""
+
+    @abstractmethod
+    def update(self, n0: int, rows: np.ndarray) -> None:
+        """``rows[k]`` is the Real record of step ``n0 + k``; set what holds from the last one on.
+
+        Called with ``n0 = 0`` and the initial row before the first step."""
 
 
 class PythonBackend(SteppingBackend):
@@ -140,8 +172,8 @@ class PythonBackend(SteppingBackend):
                  "        for n in range(n0, n1):",
                  "            t = t0 + n * h",
                  "            T.value = t",
-                 "            r = bR + n * sR",
-                 "            i = bI + n * sI"]
+                 "            r = bR + (n - n0) * sR",
+                 "            i = bI + (n - n0) * sI"]
         for k, op in enumerate(plan.ops):
             esz = 8 if op.buffer == "R" else 4
             stride = plan.R.strides[0] if op.buffer == "R" else plan.I.strides[0]
@@ -219,6 +251,7 @@ class RunResult:
     error: BaseException | None = None
     stopped_in: str | None = None     # instance that failed
     interrupted: bool = False
+    record_every: int = 1             # rows are every k-th communication point (and the last one)
 
     @property
     def completed(self) -> bool:
@@ -266,6 +299,45 @@ class _Block:
         if self.bools:
             out.append((self.bools, "Boolean", "I", self.i0 + len(self.ints)))
         return out
+
+
+class _Keeper:
+    """The kept rows of a run: steps 0, k, 2k, ... and the last step reached."""
+
+    def __init__(self, R: np.ndarray, I: np.ndarray, every: int) -> None:
+        self.R, self.I, self.every = R, I, every
+        self.steps = np.zeros(R.shape[0], dtype=np.int64)
+        self.count = 0
+        self._last: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    def add(self, n: int, r: np.ndarray, i: np.ndarray) -> None:
+        if self.count and self.steps[self.count - 1] == n:
+            return
+        self.R[self.count] = r
+        self.I[self.count] = i
+        self.steps[self.count] = n
+        self.count += 1
+
+    def take(self, n0: int, R: np.ndarray, I: np.ndarray) -> None:
+        """Rows ``R[j]`` of steps ``n0 + j``, j >= 1: keep those on the grid."""
+        k = self.every
+        first = (n0 // k + 1) * k          # the first grid step after n0
+        last = n0 + len(R) - 1
+        if first > last:
+            return
+        j = np.arange(first - n0, last - n0 + 1, k)
+        c = self.count
+        self.R[c:c + len(j)] = R[j]
+        self.I[c:c + len(j)] = I[j]
+        self.steps[c:c + len(j)] = n0 + j
+        self.count += len(j)
+
+    def last(self, n: int, r: np.ndarray, i: np.ndarray) -> None:
+        self._last = (n, r.copy(), i.copy())
+
+    def finish(self) -> None:
+        if self._last is not None:
+            self.add(*self._last)
 
 
 def _real_columns(blocks: dict[str, _Block]) -> dict[str, int]:
@@ -332,9 +404,19 @@ class Master:
             out[name] = names
         return out
 
-    def _layout(self) -> tuple[dict[str, _Block], list[str], list[str]]:
+    def _layout(self, extra: dict[str, list[str]] | None = None) -> tuple[dict[str, _Block], list[str], list[str]]:
         """Column plan: per source, connected outputs grouped by destination in the destination's
-        order, so that each destination's inputs are one contiguous slice (one fmi2SetReal)."""
+        order, so that each destination's inputs are one contiguous slice (one fmi2SetReal).
+        ``extra`` names variables recorded in addition (a supervisor's needs)."""
+        record = {n: list(v) for n, v in self.record.items()}
+        for name, names in (extra or {}).items():
+            if name not in self.components:
+                raise SystemDescriptionError(f"supervisor reads unknown component {name!r}")
+            for v in names:
+                if not self.components[name].has_variable(v):
+                    raise SystemDescriptionError(f"supervisor reads {name}.{v}: no such variable")
+                if v not in record[name]:
+                    record[name].append(v)
         blocks: dict[str, _Block] = {}
         rcols: list[str] = []
         icols: list[str] = []
@@ -344,7 +426,7 @@ class Master:
             for c in self.connections:
                 if c.src == name and c.src_var not in b.reals:
                     b.reals.append(c.src_var)
-            for v in self.record[name]:
+            for v in record[name]:
                 k = comp.kind(v)
                 if k == "Real" and v not in b.reals:
                     b.reals.append(v)
@@ -407,9 +489,13 @@ class Master:
     # ------------------------------------------------------------------ run
     def run(self, stop_time: float, step_size: float, start_time: float = 0.0,
             parameters: dict[str, dict[str, float | int | bool]] | None = None,
-            progress: Callable[[int, int], None] | None = None, chunk: int = 2000) -> RunResult:
+            progress: Callable[[int, int], None] | None = None, chunk: int = 2000,
+            record_every: int = 1, supervisor: Supervisor | None = None) -> RunResult:
         """Initialize, step to ``stop_time`` and return what was recorded (also on failure).
 
+        The result keeps every ``record_every``-th communication point and the last one; the
+        stepping itself goes through a window of ``chunk + 1`` rows, so memory is bounded by the
+        kept rows, not the steps. A ``supervisor`` acts between steps (missions, schedules).
         The components are not closed here: the caller owns them (use them as context managers).
         """
         if not step_size > 0:
@@ -421,10 +507,19 @@ class Master:
         if n_steps < 1 or abs(steps - n_steps) > 1e-9 * max(1.0, steps):
             raise CosimError(f"(stop - start) = {stop_time - start_time:g} s is not a positive whole number "
                              f"of steps of {step_size:g} s")
+        if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+            raise CosimError(f"record_every must be a whole number >= 1, not {record_every!r}")
+        if chunk < 1:
+            raise CosimError(f"chunk must be >= 1, not {chunk}")
         parameters = parameters or {}
-        blocks, rcols, icols = self._layout()
-        R = np.full((n_steps + 1, max(len(rcols), 1)), np.nan)
-        I = np.zeros((n_steps + 1, max(len(icols), 1)), dtype=np.int32)
+        blocks, rcols, icols = self._layout(supervisor.needs() if supervisor is not None else None)
+        window = min(chunk, n_steps) + 1
+        W = np.full((window, max(len(rcols), 1)), np.nan)
+        WI = np.zeros((window, max(len(icols), 1)), dtype=np.int32)
+        n_keep = n_steps // record_every + 2  # every k-th row, and the last one
+        K = np.full((n_keep, W.shape[1]), np.nan)
+        KI = np.zeros((n_keep, WI.shape[1]), dtype=np.int32)
+        keep = _Keeper(K, KI, record_every)
         rank = {n: k for k, n in enumerate(self.order)}
         if self.exchange == "jacobi":
             source_row = lambda src, dst: 0  # noqa: E731
@@ -434,15 +529,19 @@ class Master:
         error: BaseException | None = None
         stopped_in: str | None = None
         interrupted = False
-        done = 0                          # rows 0..done are complete (row 0 once initialized)
+        done = -1                         # steps 0..done are complete (0 once initialized)
         try:
-            self._initialize(blocks, R, I, start_time, stop_time, parameters)
-            ops = self._ops(blocks, R, source_row)
-            self.backend.prepare(StepPlan(start_time, step_size, R, I, ops))
+            self._initialize(blocks, W, WI, start_time, stop_time, parameters)
+            done = 0
+            keep.add(0, W[0], WI[0])
+            if supervisor is not None:
+                supervisor.bind(self.components, _real_columns(blocks), start_time, step_size, n_steps)
+                self._supervise(supervisor, 0, W[:1])
+            ops = self._ops(blocks, W, source_row)
+            self.backend.prepare(StepPlan(start_time, step_size, W, WI, ops))
             log.info("initialized; stepping %d steps of %g s (%s, order %s, %s backend)", n_steps, step_size,
                      self.exchange, ", ".join(self.order), self.backend.name)
-            self._loop(0, n_steps, chunk, progress, ops, start_time, step_size)
-            done = n_steps
+            done = self._loop(n_steps, chunk, progress, ops, start_time, step_size, W, WI, keep, supervisor)
         except _Stop as stop:
             done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
         except KeyboardInterrupt as exc:  # in initialization or before the first chunk: nothing stepped
@@ -450,43 +549,77 @@ class Master:
         except FMUError as exc:           # in initialization
             error, stopped_in = exc, exc.instance
         wall = _time.perf_counter() - wall0
-        rows = done + 1
-        time = start_time + np.arange(rows) * step_size
-        columns: dict[str, np.ndarray] = {c: R[:rows, k].copy() for k, c in enumerate(rcols)}
+        if done < 0:   # initialization failed: row 0 shows what it left, as before
+            keep.add(0, W[0], WI[0])
+            done = 0
+        keep.finish()
+        rows = keep.count
+        time = start_time + keep.steps[:rows].astype(np.float64) * step_size
+        columns: dict[str, np.ndarray] = {c: K[:rows, k].copy() for k, c in enumerate(rcols)}
         for k, c in enumerate(icols):
-            columns[c] = I[:rows, k].copy()
+            columns[c] = KI[:rows, k].copy()
         if error is not None and not interrupted:
             log.debug("run stopped: %s", error)
         return RunResult(time, columns, done, n_steps, self.exchange, list(self.order), step_size,
-                         wall, error, stopped_in, interrupted)
+                         wall, error, stopped_in, interrupted, record_every)
 
-    def _loop(self, n_done: int, n_steps: int, chunk: int, progress: Callable[[int, int], None] | None,
-              ops: list[Op], start_time: float, step_size: float) -> None:
-        """Advance in chunks (progress between them); raise _Stop with what happened."""
+    def _supervise(self, supervisor: Supervisor, n0: int, rows: np.ndarray) -> None:
+        try:
+            supervisor.update(n0, rows)
+        except FMUError as exc:
+            raise _Stop(n0 + len(rows) - 1, exc, exc.instance) from None
+
+    def _loop(self, n_steps: int, chunk: int, progress: Callable[[int, int], None] | None,
+              ops: list[Op], start_time: float, step_size: float, W: np.ndarray, WI: np.ndarray,
+              keep: "_Keeper", supervisor: Supervisor | None) -> int:
+        """Advance in segments of at most ``chunk`` steps, each ending where the supervisor must
+        act; keep the rows to record; progress after each chunk's worth. Returns the steps done;
+        raises _Stop with what happened."""
+        n_done = 0
+        reported = 0
         try:
             while n_done < n_steps:
                 n1 = min(n_steps, n_done + chunk)
+                if supervisor is not None:
+                    n1 = min(n1, max(n_done + 1, supervisor.next_stop(n_done)))
                 out = self.backend.advance(n_done, n1)
-                n_done = out.steps_done
-                if progress is not None:
+                n0, n_done = n_done, out.steps_done
+                m = n_done - n0
+                keep.take(n0, W[:m + 1], WI[:m + 1])
+                if progress is not None and (n_done - reported >= chunk or n_done == n_steps or m < n1 - n0):
+                    reported = n_done
                     progress(n_done, n_steps)
                 t = start_time + n_done * step_size
                 if out.interrupted:
+                    keep.last(n_done, W[m], WI[m])
                     raise _Stop(n_done, out.error, None, interrupted=True)
                 op = ops[out.failed_op] if out.failed_op is not None else None
                 if out.error is not None:      # a Python-side op raised
+                    keep.last(n_done, W[m], WI[m])
                     err = out.error
                     if isinstance(err, FMUError) and err.time is None:
                         err.time = t
                     where = getattr(err, "instance", None) or (op.component.name if op is not None else None)
                     raise _Stop(n_done, err, where)
                 if op is not None:             # a raw fmi2 call returned a bad status
+                    keep.last(n_done, W[m], WI[m])
                     fail = getattr(op.component, "fail", None)
                     error = (fail(op.function, out.status, t) if fail
                              else FMUError(op.component.name, op.function, out.status, t))
                     raise _Stop(n_done, error, op.component.name)
+                if supervisor is not None:
+                    try:
+                        self._supervise(supervisor, n0, W[:m + 1])
+                    except _Stop:
+                        keep.last(n_done, W[m], WI[m])
+                        raise
+                if m:   # the window's last row is the next segment's row 0
+                    W[0] = W[m]
+                    WI[0] = WI[m]
+            keep.last(n_done, W[0], WI[0])
         except KeyboardInterrupt as exc:
             raise _Stop(n_done, exc, None, interrupted=True) from None
+        return n_done
 
     def _initialize(self, blocks: dict[str, _Block], R: np.ndarray, I: np.ndarray, start: float, stop: float,
                     parameters: dict[str, dict[str, float | int | bool]]) -> None:

@@ -9,9 +9,10 @@
  * values passed are the Python backend's - the trajectories are bit-identical, only the
  * interpreter and the ctypes marshalling (the cost of a Python loop) are gone.
  *
- * Buffers (numpy, C-contiguous): R rows of float64, I rows of int32 (fmi2Integer/fmi2Boolean).
- * Step n writes inputs from row n (op.row 0) or n+1 (op.row 1, a Gauss-Seidel source that already
- * stepped) and reads outputs into row n+1.  Time is t0 + n*h from the integer counter.
+ * Buffers (numpy, C-contiguous): R rows of float64, I rows of int32 (fmi2Integer/fmi2Boolean), a
+ * window on the run whose row 0 is step n0.  Step n writes inputs from row n - n0 (op.row 0) or
+ * n - n0 + 1 (op.row 1, a Gauss-Seidel source that already stepped) and reads outputs into row
+ * n - n0 + 1.  Time is t0 + n*h from the absolute integer counter.
  *
  * Compiled with -ffp-contract=off: t0 + n*h must round exactly as Python's float arithmetic does.
  */
@@ -42,7 +43,7 @@ typedef struct {
 #define FL_FAILED(st) ((st) > 1)
 
 /*
- * Runs steps n0 .. n1-1.  Returns the number of the first step not completed (n1 on success), also
+ * Runs steps n0 .. n1-1 (the caller's window holds n1 - n0 + 1 rows).  Returns the number of the first step not completed (n1 on success), also
  * stored in *n_next (the caller may lose the return value to a signal); on a failed call
  * *failed_op is its index in ops and *status its fmi2Status, else -1 and 0.
  */
@@ -65,17 +66,17 @@ int64_t fl_advance(const fl_op *ops, int64_t n_ops, double t0, double h, char *b
             int st;
             switch (op->action) {
             case FL_WRITE_REAL: {
-                const double *src = (const double *)(bR + (n + op->row) * sR) + op->offset;
+                const double *src = (const double *)(bR + (n - n0 + op->row) * sR) + op->offset;
                 st = ((fl_set_real_fn)op->fn)(op->component, op->vrs, (size_t)op->count, src);
                 break;
             }
             case FL_READ_REAL: {
-                double *dst = (double *)(bR + (n + op->row) * sR) + op->offset;
+                double *dst = (double *)(bR + (n - n0 + op->row) * sR) + op->offset;
                 st = ((fl_get_real_fn)op->fn)(op->component, op->vrs, (size_t)op->count, dst);
                 break;
             }
             case FL_READ_INT: {
-                int *dst = (int *)(bI + (n + op->row) * sI) + op->offset;
+                int *dst = (int *)(bI + (n - n0 + op->row) * sI) + op->offset;
                 st = ((fl_get_int_fn)op->fn)(op->component, op->vrs, (size_t)op->count, dst);
                 break;
             }

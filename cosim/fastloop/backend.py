@@ -129,8 +129,8 @@ class CompiledBackend(SteppingBackend):
         if self._fallback is not None:
             return self._fallback.advance(n0, n1)
         rows = self.plan.R.shape[0]
-        if not (0 <= n0 <= n1 < rows):
-            return StepOutcome(n0, error=ValueError(f"steps {n0}..{n1} outside the buffer of {rows} rows"))
+        if not (0 <= n0 <= n1 and n1 - n0 < rows):
+            return StepOutcome(n0, error=ValueError(f"steps {n0}..{n1} do not fit the window of {rows} rows"))
         self._failed.value, self._status.value, self._next.value = -1, 0, n0
         interrupted: KeyboardInterrupt | None = None
         try:
