@@ -33,7 +33,7 @@ import math
 import time as _time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
@@ -147,6 +147,10 @@ class Supervisor(ABC):
 
         Called with ``n0 = 0`` and the initial row before the first step."""
 
+    def report(self) -> dict[str, Any]:
+        """What the supervisor did, for the run's summary (RunResult.supervision)."""
+        return {}
+
 
 class PythonBackend(SteppingBackend):
     """Generates one Python function with all operations unrolled.
@@ -252,6 +256,7 @@ class RunResult:
     stopped_in: str | None = None     # instance that failed
     interrupted: bool = False
     record_every: int = 1             # rows are every k-th communication point (and the last one)
+    supervision: dict[str, Any] = field(default_factory=dict)   # Supervisor.report()
 
     @property
     def completed(self) -> bool:
@@ -560,8 +565,14 @@ class Master:
             columns[c] = KI[:rows, k].copy()
         if error is not None and not interrupted:
             log.debug("run stopped: %s", error)
+        report: dict[str, Any] = {}
+        if supervisor is not None:
+            try:
+                report = supervisor.report()
+            except AttributeError:   # never bound: initialization failed
+                report = {}
         return RunResult(time, columns, done, n_steps, self.exchange, list(self.order), step_size,
-                         wall, error, stopped_in, interrupted, record_every)
+                         wall, error, stopped_in, interrupted, record_every, report)
 
     def _supervise(self, supervisor: Supervisor, n0: int, rows: np.ndarray) -> None:
         try:

@@ -63,6 +63,15 @@ def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
                 # the value goes through a C int: 2**32 + 2 would arrive as 2, 2.7 as 2
                 raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key} is an Integer of {comp.name}: "
                                     f"it needs a whole number in {_INT32_MIN}..{_INT32_MAX}, not {value!r}")
+            if comp.kind(key) == "Boolean" and not isinstance(value, bool):
+                # 0.5 or 2 would silently arrive as true
+                raise ScenarioError(f"scenario {scenario.source}: [{inst}] {key} is a Boolean of {comp.name}: "
+                                    f"it needs true or false, not {value!r}")
+    if scenario.sensor is not None:
+        missing = [k for k in scenario.sensor.parameters() if not comps[PLANT].has_variable(k)]
+        if missing:
+            raise ScenarioError(f"scenario {scenario.source}: [sensor] the plant FMU {comps[PLANT].name} has no "
+                                f"sensor model ({', '.join(missing)} missing): rebuild it or drop [sensor]")
 
 
 def simulate(scenario: Scenario, plant: str | Path | None = None, controller: str | Path | None = None, *,
@@ -98,7 +107,8 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
                         order=[CONTROLLER, PLANT], record=record, backend=backend)
         log.info("running %s: %g..%g s, step %g s, %s (order %s)", scenario.name, scenario.start, scenario.stop,
                  step, scenario.exchange, ", ".join(master.order))
-        return master.run(scenario.stop, step, scenario.start, params, progress=progress)
+        return master.run(scenario.stop, step, scenario.start, params, progress=progress,
+                          record_every=scenario.record_steps(step), supervisor=scenario.supervisor())
 
 
 @dataclass
