@@ -1,4 +1,4 @@
-"""The paper's Figs 2-5 as PNG files (matplotlib, Agg backend: no display needed)."""
+"""The paper's Figs 2-5 and the mission path as PNG files (matplotlib, Agg backend: no display needed)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ FIGURES = {
     "fig3_thrusters.png": "Fig. 3: thrusters T1..T4 (commanded, and actual after fault and saturation)",
     "fig4_observation_errors.png": "Fig. 4: observation errors e = true velocity - xi",
     "fig5_sliding_surfaces.png": "Fig. 5: sliding surfaces s1..s3",
+    "fig6_path.png": "Mission path: x-y of the vehicle, the waypoints and the fault",
 }
 
 
@@ -103,7 +104,13 @@ def _plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str 
         var, ref, unit, scale = refs[i]
         if f"plant.{var}" in c:
             ax.plot(t, c[f"plant.{var}"] * scale, label=var)
-        ax.axhline(ref * scale, color="k", lw=0.8, ls="--", label=f"{var}_ref")
+        if f"controller.{var}_ref" in c:    # a mission: the set point changes (row n: over step n-1 -> n)
+            r = np.array(c[f"controller.{var}_ref"], dtype=float)
+            ax.step(t, r * scale, where="pre", color="k", lw=0.8, ls="--", label=f"{var}_ref")
+        else:
+            ax.axhline(ref * scale, color="k", lw=0.8, ls="--", label=f"{var}_ref")
+        if f"controller.{var}_d" in c:      # the controller's own reference trajectory
+            ax.plot(t, c[f"controller.{var}_d"] * scale, color="tab:green", lw=0.8, label=f"{var}_d")
 
     figure(3, 7, outputs, lambda i: f"{refs[i][0]} [{refs[i][2]}]", "fig2_outputs.png", "lower right")
 
@@ -130,4 +137,51 @@ def _plot_all(time: np.ndarray, columns: Mapping[str, np.ndarray], out_dir: str 
             ax.plot(t, c[f"controller.s{i + 1}"], label=f"s{i + 1}")
 
     figure(3, 7, surfaces, lambda i: f"s{i + 1}", "fig5_sliding_surfaces.png", "upper right")
+    if "plant.x" in c and "plant.y" in c and len(t):
+        save(path_figure(plt, t, c, set_point, t_fault, t_detect), "fig6_path.png")
     return paths
+
+
+def waypoints_of(columns: Mapping[str, np.ndarray],
+                 set_point: tuple[float, float, float]) -> list[tuple[float, float, float]]:
+    """The successive set points of a run: from the recorded controller x_ref, y_ref, phi_ref if
+    there (a mission), else the one set point."""
+    if not all(f"controller.{v}_ref" in columns for v in ("x", "y", "phi")):
+        return [set_point]
+    pts = np.column_stack([np.asarray(columns[f"controller.{v}_ref"], dtype=float) for v in ("x", "y", "phi")])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        return [set_point]
+    change = np.r_[True, np.any(pts[1:] != pts[:-1], axis=1)]
+    return [tuple(float(v) for v in p) for p in pts[change]]  # type: ignore[misc]
+
+
+def path_figure(plt: object, t: np.ndarray, c: Mapping[str, np.ndarray], set_point: tuple[float, float, float],
+                t_fault: float | None, t_detect: float | None) -> Figure:
+    """x-y plot: the true path, the measured positions if recorded, the waypoints in order with
+    their heading, the start, the fault and the detection points."""
+    fig, ax = plt.subplots(figsize=(7, 7))  # type: ignore[attr-defined]
+    x, y = np.asarray(c["plant.x"], dtype=float), np.asarray(c["plant.y"], dtype=float)
+    if "plant.x_meas" in c and "plant.y_meas" in c:
+        ax.plot(c["plant.x_meas"], c["plant.y_meas"], ",", color="0.6", alpha=0.5, label="measured")
+    ax.plot(x, y, color="tab:blue", lw=1.0, label="path (true)")
+    ax.plot(x[:1], y[:1], "o", color="tab:blue", ms=6, label="start")
+    wps = waypoints_of(c, set_point)
+    for k, (wx, wy, wphi) in enumerate(wps):
+        ax.plot(wx, wy, "s", mfc="none", mec="k", ms=9, label="waypoints" if k == 0 else None)
+        ax.annotate(str(k + 1), (wx, wy), textcoords="offset points", xytext=(6, 6), fontsize=8)
+        L = 0.15
+        ax.annotate("", (wx + L * math.cos(wphi), wy + L * math.sin(wphi)), (wx, wy),
+                    arrowprops={"arrowstyle": "->", "color": "k", "lw": 0.8})
+    if len(wps) > 1:
+        ax.plot([w[0] for w in wps], [w[1] for w in wps], ":", color="k", lw=0.6)
+    for when, style, label in ((t_fault, ("X", "tab:red"), "fault"), (t_detect, ("D", "tab:purple"), "detected")):
+        if when is not None and len(t) and t[0] <= when <= t[-1]:
+            k = min(len(t) - 1, int(np.searchsorted(t, when)))
+            ax.plot(x[k], y[k], style[0], color=style[1], ms=10, label=f"{label} ({t[k]:.2f} s)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig

@@ -315,3 +315,17 @@ def test_step_at_rounds_communication_points() -> None:
     assert step_at(0.3, 0.0, 0.01) == 30            # 0.3/0.01 = 29.999999999999996
     assert step_at(0.305, 0.0, 0.01) == 31
     assert step_at(-1.0, 0.0, 0.01) == 0
+
+
+def test_run_results_show_the_mission_path(fmus, tmp_path: Path) -> None:
+    from cosim.plots import waypoints_of
+    from cosim.run import write_outputs
+    text = MISSION.replace('[fault]\ntype = "none"', '[fault]\nthruster = 3\ntype = "stuck"\ntime = 15.0\nvalue = 1000.0')
+    sc = parse_scenario(text, "m.toml")
+    r = simulate(sc, fmus[0], fmus[1])
+    assert [tuple(round(v, 9) for v in w) for w in waypoints_of(r.columns, sc.set_point)] == [
+        (1.0, 1.0, round(math.radians(30.0), 9)), (1.5, 0.5, 0.0), (0.5, 0.5, round(math.radians(20.0), 9))]
+    out = write_outputs(r, sc, tmp_path)
+    path = tmp_path / "fig6_path.png"
+    assert path in out.figures and path.stat().st_size > 10_000
+    assert "fig6_path.png" in (tmp_path / "report.md").read_text()
