@@ -28,7 +28,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from .campaign import SHIPPED_CAMPAIGN, CampaignError, CampaignSpec, load_campaign
+from .campaign import SHIPPED_CAMPAIGN, SHIPPED_CAMPAIGNS, CampaignError, CampaignSpec, load_campaign
 from .campaign_run import ROW_FIELDS, RunTask, default_fmus, run_one
 
 __all__ = ["ResultLog", "run_campaign", "write_summary", "add_parser", "main", "CampaignAbort"]
@@ -261,7 +261,8 @@ examples:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help='campaign TOML file, or "shipped" for the shipped campaign')
+    p.add_argument("file", metavar="FILE", help='campaign TOML file, or "shipped", "design" or "realistic" for '
+                                                'the shipped campaigns (cosim/data/campaign*.toml)')
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("results/campaign"),
                    help="output directory (default: %(default)s)")
     p.add_argument("--workers", metavar="N", type=int, default=None,
@@ -294,7 +295,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def command(args: argparse.Namespace) -> int:
     """Runs the parsed ``campaign`` command; returns the exit code."""
     try:
-        path = SHIPPED_CAMPAIGN if args.file == "shipped" else Path(args.file)
+        path = SHIPPED_CAMPAIGNS.get(args.file, Path(args.file))
         spec = load_campaign(path)
         if args.runs is not None:
             if args.runs < 1:
