@@ -254,6 +254,7 @@ runs already there.  See docs/campaign.md.
 
 examples:
   rov-cosim campaign shipped --out results/campaign
+  rov-cosim campaign realistic --out results/campaign-realistic
   rov-cosim campaign my.toml --workers 8 --out results/my
   rov-cosim campaign my.toml --scheduler tcp://10.0.0.5:8786 --out /shared/results/my
   rov-cosim campaign my.toml --out results/my --resume

@@ -13,6 +13,17 @@ Definitions (docs/campaign.md repeats them for users):
   from the fault time on (fault-free runs: from ``evaluation.settle`` on).
 
 Runs whose simulation failed (``status = "error"``) are counted and listed, not used in rates.
+
+A campaign of families adds ``families`` (one entry per family and ``all``; :func:`family_stats`):
+
+* **false alarms**: fault-free runs with an alarm (n_alarms > 0), and separately fault-free runs
+  in which a thruster was declared faulty; faulty runs with an alarm before the fault time;
+* **fault size** ``|T-bar - T_cmd(t_f)|``: only faults of at least 1000 N count for detected %,
+  the detection delay (median / p90 of the abrupt ones: stuck and dead), isolated-correctly % and
+  the post-fault deviation; smaller ones are reported apart;
+* **loss of control**: a position error > 1 m or a yaw error > 45 deg in the last 10 s;
+* **station-keeping RMS** of the true position and yaw error once settled (station and current
+  families), and the **saturation fraction** of the commanded thrust, in fault-free runs.
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["summarize", "summary_markdown", "LABELS"]
+__all__ = ["summarize", "summary_markdown", "family_stats", "families_markdown", "LABELS"]
 
 LABELS = ["none", "1", "2", "3", "4"]
 
@@ -107,9 +118,120 @@ def summarize(rows: Sequence[dict[str, Any]], spec_json: dict[str, Any] | None =
         "median_position_deviation_m": _dist([r.get("max_pos_dev") for r in faulty])["median"],
         "run_wall_time_s": _dist([r.get("wall_time") for r in rows]),
     }
+    if any(r.get("family") for r in rows):
+        summary["families"] = family_stats(rows)
     if spec_json is not None:
         summary["campaign"] = spec_json
     return summary
+
+
+def _count(rs: Sequence[dict[str, Any]], key: str) -> int:
+    return sum(bool(r.get(key)) for r in rs)
+
+
+def _max(values: Sequence[Any]) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return max(v) if v else None
+
+
+def _group(rs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of one family (or of all runs)."""
+    ok = [r for r in rs if r.get("status") == "ok"]
+    free = [r for r in ok if not r.get("fault_thruster")]
+    faulty = [r for r in ok if r.get("fault_thruster")]
+    big = [r for r in faulty if r.get("significant")]
+    small = [r for r in faulty if not r.get("significant")]
+    abrupt_big = [r for r in big if r.get("abrupt")]
+    sk = [r for r in free if r.get("sk_rms_pos") is not None]
+    sat = [r for r in free if r.get("saturation_fraction") is not None]
+    lost = [r for r in ok if r.get("loss_of_control")]
+    return {
+        "runs": len(rs), "completed": len(ok), "failed": len(rs) - len(ok),
+        "noise": sorted({(r.get("sigma_xy"), r.get("sigma_phi_deg")) for r in ok
+                         if r.get("sigma_xy") is not None}),
+        "steps": sorted({r["step"] for r in ok if r.get("step") is not None}),
+        "fault_free_runs": len(free),
+        "false_alarms": _count(free, "false_alarm"),
+        "false_alarm_runs": [r["index"] for r in free if r.get("false_alarm")],
+        "declared_in_fault_free": _count(free, "declared_fault_free"),
+        "faulty_runs": len(faulty),
+        "alarms_before_fault": _count(faulty, "false_alarm"),
+        "significant_faults": len(big),
+        "detected": _rate(_count(big, "detected"), len(big)),
+        "detection_delay_abrupt": _dist([r.get("detection_delay") for r in abrupt_big if r.get("detected")]),
+        "isolated_correctly": _rate(_count(big, "correct_isolation"), len(big)),
+        "missed_runs": [r["index"] for r in big if not r.get("detected")],
+        "misisolated_runs": [r["index"] for r in big if not r.get("correct_isolation")],
+        "post_fault_pos_dev_max_m": _max([r.get("post_fault_pos_dev") for r in big]),
+        "post_fault_yaw_dev_max_deg": _max([r.get("post_fault_yaw_dev") for r in big]),
+        "post_fault_pos_dev": _dist([r.get("post_fault_pos_dev") for r in big]),
+        "small_faults": {"runs": len(small), "detected": _rate(_count(small, "detected"), len(small)),
+                         "isolated_correctly": _rate(_count(small, "correct_isolation"), len(small)),
+                         "fault_size": _dist([r.get("fault_size") for r in small])},
+        "loss_of_control": len(lost),
+        "loss_of_control_runs": [r["index"] for r in lost],
+        "sk_rms_pos_m": _dist([r.get("sk_rms_pos") for r in sk]),
+        "sk_rms_yaw_deg": _dist([r.get("sk_rms_yaw_deg") for r in sk]),
+        "saturation_fraction": _dist([r.get("saturation_fraction") for r in sat]),
+        "saturating_runs": sum((r.get("saturation_fraction") or 0) > 0 for r in sat),
+    }
+
+
+def family_stats(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per family (in order of first appearance) and ``all``: see the module text."""
+    names: list[str] = []
+    for r in sorted(rows, key=lambda r: r["index"]):
+        f = r.get("family")
+        if f and f not in names:
+            names.append(f)
+    out = {f: _group([r for r in rows if r.get("family") == f]) for f in names}
+    out["all"] = _group(list(rows))
+    return out
+
+
+def _m(v: float | None, digits: int = 3) -> str:
+    return "n/a" if v is None else f"{v:.{digits}g}"
+
+
+def families_markdown(fams: dict[str, dict[str, Any]]) -> str:
+    """The per-family tables of a family campaign."""
+    lines = ["#### Per family", "",
+             "| family | runs (failed) | fault-free: false alarms / thruster declared | faulty: alarms before "
+             "the fault | faults >= 1000 N | detected | delay median / p90 (abrupt) | isolated correctly | "
+             "post-fault deviation max | loss of control |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, g in fams.items():
+        d = g["detection_delay_abrupt"]
+        lines.append(
+            f"| {'**all**' if name == 'all' else name} | {g['runs']} ({g['failed']}) | "
+            f"{g['false_alarms']} / {g['declared_in_fault_free']} of {g['fault_free_runs']} | "
+            f"{g['alarms_before_fault']} of {g['faulty_runs']} | {g['significant_faults']} | "
+            f"{_pct(g['detected'])} | {_s(d['median'])} / {_s(d['p90'])} | {_pct(g['isolated_correctly'])} | "
+            f"{_m(g['post_fault_pos_dev_max_m'])} m / {_m(g['post_fault_yaw_dev_max_deg'])} deg | "
+            f"{g['loss_of_control']} |")
+    lines += ["", "| family | noise (sigma_xy m, sigma_phi deg) | steps [s] | station-keeping RMS max: position / yaw | "
+              "thrust saturation (fault-free): runs / max fraction | faults < 1000 N: runs, detected, isolated |",
+              "|---|---|---|---|---|---|"]
+    for name, g in fams.items():
+        sm = g["small_faults"]
+        noise = ", ".join(f"{a:g}/{b:g}" for a, b in g["noise"]) or "-"
+        lines.append(
+            f"| {'**all**' if name == 'all' else name} | {noise} | {', '.join(f'{h:g}' for h in g['steps'])} | "
+            f"{_m(g['sk_rms_pos_m']['max'])} m / {_m(g['sk_rms_yaw_deg']['max'])} deg | "
+            f"{g['saturating_runs']} / {_m(g['saturation_fraction']['max'])} | "
+            f"{sm['runs']}, {_pct(sm['detected'])}, {_pct(sm['isolated_correctly'])} |")
+    problems = []
+    for name, g in fams.items():
+        if name == "all":
+            continue
+        for key, what in (("false_alarm_runs", "false alarms"), ("missed_runs", "missed"),
+                          ("misisolated_runs", "isolated wrongly"), ("loss_of_control_runs", "lost control")):
+            if g[key]:
+                problems.append(f"{name}: {what} in runs {', '.join(map(str, g[key][:12]))}"
+                                + (" ..." if len(g[key]) > 12 else ""))
+    if problems:
+        lines += ["", "Runs to look at: " + "; ".join(problems) + "."]
+    return "\n".join(lines) + "\n"
 
 
 def _pct(v: float | None) -> str:
@@ -170,4 +292,7 @@ def summary_markdown(s: dict[str, Any], title: str = "Campaign summary") -> str:
                               for r in s["misisolated_runs"][:10])]
     if s["failed_runs"]:
         lines += ["", "Failed runs: " + ", ".join(f"{r['index']} ({r['error']})" for r in s["failed_runs"][:10])]
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n"
+    if s.get("families"):
+        text += "\n" + families_markdown(s["families"])
+    return text
