@@ -379,7 +379,7 @@ def parse_campaign(data: dict[str, Any], source: str = "<campaign>") -> Campaign
     cdir_deg = chk.interval("current.direction", cur.get("direction", [0.0, 360.0]), -360.0, 720.0)
     knows = cur.get("controller_knows_current", True)
 
-    settle = float(ev.get("settle", 40.0))
+    settle = float(ev.get("settle", 40.0 if not has_families else min(40.0, horizon / 2)))
     if not (0.0 <= settle < horizon):
         raise chk.fail("evaluation.settle", f"must be in [0, horizon), got {settle:g}")
     families: tuple[Family, ...] = ()

@@ -1,0 +1,350 @@
+"""Campaigns of families: the shipped design and realistic specs, deterministic draws covering the
+stated ranges, the per-run reduction and the per-family statistics on hand-built results, and a
+small family campaign end to end through the CLI with worker processes."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmi_support import private_fmu_copies
+
+from cosim.campaign import (DESIGN_CAMPAIGN, NOMINAL, REALISTIC_CAMPAIGN, SHIPPED_CAMPAIGN, CampaignError,
+                            draw_run, load_campaign, parse_campaign)
+from cosim.campaign_run import reduce_family_run
+from cosim.campaign_stats import family_stats, summarize, summary_markdown
+from cosim.master import RunResult
+from cosim.system import CONTROLLER, PLANT
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def doc(path: Path) -> dict:
+    return tomllib.loads(path.read_text())
+
+
+# ---------------------------------------------------------------------------------- specs and draws
+
+def test_the_shipped_specs_differ_in_seed_and_the_old_one_is_unchanged() -> None:
+    design, real, old = (load_campaign(p) for p in (DESIGN_CAMPAIGN, REALISTIC_CAMPAIGN, SHIPPED_CAMPAIGN))
+    assert design.seed != real.seed
+    assert old.runs == 200 and not old.families
+    assert real.runs >= 300
+    assert {f.kind for f in real.families} == {"station", "waypoints", "current-step", "current-ramp"}
+    assert {f.kind for f in design.families} == {"station", "waypoints", "current-step", "current-ramp"}
+
+
+def test_realistic_draws_are_at_the_design_point_plus_a_5cm_family() -> None:
+    spec = load_campaign(REALISTIC_CAMPAIGN)
+    draws = [draw_run(spec, i) for i in range(spec.runs)]
+    noise = {(d.sigma_xy, d.sigma_phi_deg) for d in draws}
+    assert noise == {(0.02, 0.1), (0.05, 0.5)}
+    assert {d.family for d in draws if d.sigma_xy == 0.05} and all(
+        "5cm" in d.family for d in draws if d.sigma_xy == 0.05)
+    assert {d.step for d in draws} == {0.01}
+    faulty = [d for d in draws if d.fault_thruster]
+    assert {d.fault_thruster for d in faulty} == {1, 2, 3, 4}
+    assert {abs(d.fault_value) for d in faulty if d.fault_kind == "stuck"} == {1000.0, 2000.0}
+    assert {abs(d.fault_value) for d in faulty if d.fault_kind == "incipient"} == {2000.0}
+    assert all(d.fault_value == 0.0 for d in faulty if d.fault_kind == "dead")
+    assert {d.fault_value > 0 for d in faulty if d.fault_kind != "dead"} == {True, False}
+    for d in faulty:
+        if d.fault_kind == "incipient":
+            assert 1.0 <= d.fault_tau <= 10.0
+    # every family has fault-free runs and faulty ones
+    for f in spec.families:
+        kinds = {d.fault_kind for d in draws if d.family == f.name}
+        assert "none" in kinds and len(kinds) > 1, f.name
+
+
+def test_design_draws_cover_noise_levels_steps_currents_waypoints_and_fault_times() -> None:
+    spec = load_campaign(DESIGN_CAMPAIGN)
+    draws = [draw_run(spec, i) for i in range(spec.runs)]
+    assert {(d.sigma_xy, d.sigma_phi_deg) for d in draws} == {(0.0, 0.0), (0.005, 0.05), (0.02, 0.1), (0.05, 0.5)}
+    assert {d.step for d in draws} == {0.001, 0.01, 0.025}
+    for d in draws:
+        fam = spec.families[spec.family_of(d.index)[0]]
+        c = fam.conditions
+        assert d.family == fam.name and d.kind == fam.kind and d.horizon == c.horizon
+        assert math.hypot(d.Vcx, d.Vcy) <= 0.3 + 1e-12
+        for name, nominal in NOMINAL.items():
+            assert 0.9 * nominal <= d.plant_parameters[name] <= 1.1 * nominal
+        if d.fault_thruster:
+            assert 1.0 <= d.fault_time <= c.fault_window[1] < c.horizon
+        if fam.kind in ("current-step", "current-ramp"):
+            (ch,) = d.changes
+            assert 0.1 - 1e-12 <= math.hypot(ch.Vcx - d.Vcx, ch.Vcy - d.Vcy) <= 0.3 + 1e-12
+            assert math.hypot(ch.Vcx, ch.Vcy) <= 0.3 + 1e-12
+            assert c.change_time[0] <= ch.time <= c.change_time[1]
+            assert (ch.ramp == 0.0) == (fam.kind == "current-step")
+            if ch.ramp:
+                assert c.ramp[0] <= ch.ramp <= c.ramp[1]
+        else:
+            assert d.changes == ()
+        if fam.kind == "waypoints":
+            assert c.waypoints[0] <= len(d.waypoints) <= c.waypoints[1]
+            for w in d.waypoints:
+                assert abs(w.x) <= c.radius and abs(w.y) <= c.radius and -180 <= w.phi_deg <= 180
+                assert c.hold[0] <= w.hold <= c.hold[1] and w.at is None
+        else:
+            assert d.waypoints == ()
+    # fault times spread over the whole window, early ones included (also during the first moves)
+    times = np.array([d.fault_time for d in draws if d.fault_thruster and d.kind == "station"])
+    assert times.min() < 10.0 and times.max() > 70.0
+    steps = [abs(math.hypot(d.changes[0].Vcx - d.Vcx, d.changes[0].Vcy - d.Vcy)) for d in draws if d.changes]
+    assert min(steps) < 0.15 and max(steps) > 0.25
+
+
+def test_family_draws_depend_only_on_seed_and_index() -> None:
+    spec = load_campaign(DESIGN_CAMPAIGN)
+    a = draw_run(spec, 37)
+    assert draw_run(spec, 37) == a
+    assert draw_run(replace(spec, runs=1000), 37) == a           # a longer campaign keeps its runs
+    assert draw_run(replace(spec, seed=spec.seed + 1), 37) != a
+    assert draw_run(spec, 38) != a
+
+
+def test_families_are_interleaved_so_a_prefix_covers_them_all() -> None:
+    spec = load_campaign(REALISTIC_CAMPAIGN)
+    first = [draw_run(spec, i).family for i in range(12)]
+    assert set(first) == {f.name for f in spec.families}
+    counts = {f.name: 0 for f in spec.families}
+    for i in range(spec.runs):
+        counts[draw_run(spec, i).family] += 1
+    assert counts == {f.name: f.runs for f in spec.families}
+    free = sum(draw_run(spec, i).fault_kind == "none" for i in range(spec.runs))
+    assert free == sum(sum(f.fault_free(k) for k in range(f.runs)) for f in spec.families)
+    assert 0.3 * spec.runs <= free <= 0.4 * spec.runs        # fault_free_fraction = 0.34
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["family"][0].update(kind="loop"), "family[0] (station).kind: expected one of"),
+    (lambda d: d["family"][0].update(runs=0), "family[0] (station).runs: must be >= 1"),
+    (lambda d: d["family"][0].pop("name"), "family[0].name: missing"),
+    (lambda d: d["family"][1].update(name="station"), "name: used twice"),
+    (lambda d: d["family"][0].update(speed=1), "family[0] (station).speed: unknown key"),
+    (lambda d: d["family"][0].update(fault_free_fraction=1.5), "fault_free_fraction: must be in [0, 1]"),
+    (lambda d: d["conditions"].update(step=[0.01, -0.01]), "conditions.step: values must be finite and > 0"),
+    (lambda d: d["conditions"].update(step=[0.007]), "conditions.horizon: 100 s is not a whole number of 0.007 s"),
+    (lambda d: d["conditions"].update(noise=[0.02, 0.1]), "conditions.noise: expected a list of"),
+    (lambda d: d["conditions"].update(noise=[[0.02, -0.1]]), "conditions.noise: values must be >= 0"),
+    (lambda d: d["conditions"].update(current=[0.0, 0.5]), "conditions.current: initial currents up to 0.5"),
+    (lambda d: d["conditions"].update(fault_time=[1.0, 200.0]), "conditions.fault_time: the fault window"),
+    (lambda d: d["conditions"].update(waypoints=[2.5, 4]), "conditions.waypoints: expected [min, max] whole"),
+    (lambda d: d["conditions"].update(radius=-1.0), "conditions.radius: must be a positive number"),
+    (lambda d: d["conditions"].update(hold=[5.0, 1.0]), "conditions.hold: min 5 is above max 1"),
+    (lambda d: d["fault"].update(stuck_magnitudes=[]), "fault.stuck_magnitudes: expected a list of numbers"),
+    (lambda d: d.update(family={}), "family: must be an array of tables"),
+])
+def test_invalid_family_campaign_gives_one_line_naming_the_key(edit, message) -> None:
+    data = doc(DESIGN_CAMPAIGN)
+    edit(data)
+    with pytest.raises(CampaignError) as info:
+        parse_campaign(data, "my.toml")
+    text = str(info.value)
+    assert "\n" not in text and text.startswith("my.toml: ") and message in text, text
+
+
+def test_conditions_without_families_are_refused() -> None:
+    data = doc(SHIPPED_CAMPAIGN)
+    data["conditions"] = {"noise": [[0.02, 0.1]]}
+    with pytest.raises(CampaignError, match="conditions: needs"):
+        parse_campaign(data, "my.toml")
+
+
+# ---------------------------------------------------------------------------------- reduction
+
+SPEC_TEXT = """
+[campaign]
+seed = 1
+[simulation]
+step = 0.01
+horizon = 40.0
+set_point = [1.0, 1.0, 30.0]
+[fault]
+stuck_magnitudes = [2000.0]
+[conditions]
+fault_time = [5.0, 20.0]
+settle = 10.0
+[[family]]
+name = "station"
+kind = "station"
+runs = 10
+fault_free_fraction = 0.5
+"""
+
+
+def synthetic(spec, draw, *, n_alarms: list[tuple[float, int]], fault_thruster: list[tuple[float, int]],
+              T2: float = 500.0, offset: float = 0.0, spin_from: float | None = None, T_sat: bool = False):
+    """A hand-built result at 10 ms: the vehicle on the set point (+ offset in x), alarm counter and
+    isolated thruster stepping at the given times."""
+    t = np.round(np.arange(0, 4001) * 0.01, 10)
+    sp = spec.set_point
+    x = np.full_like(t, sp[0] + offset)
+    y = np.full_like(t, sp[1])
+    phi = np.full_like(t, sp[2])
+    if spin_from is not None:
+        phi = np.where(t >= spin_from, sp[2] + (t - spin_from) * 1.0, phi)
+    def steps(events: list[tuple[float, int]]) -> np.ndarray:
+        v = np.zeros(len(t), dtype=np.int32)
+        for when, value in events:
+            v[t >= when] = value
+        return v
+    cols = {f"{PLANT}.x": x, f"{PLANT}.y": y, f"{PLANT}.phi": phi,
+            f"{CONTROLLER}.n_alarms": steps(n_alarms), f"{CONTROLLER}.fault_thruster": steps(fault_thruster),
+            f"{CONTROLLER}.fault_detected": (steps(n_alarms) > 0).astype(np.int32),
+            f"{CONTROLLER}.t_detect": np.full_like(t, -1.0), f"{CONTROLLER}.t_isolate": np.full_like(t, -1.0),
+            f"{CONTROLLER}.fault_estimate": np.zeros_like(t)}
+    for j in range(1, 5):
+        cols[f"{CONTROLLER}.T{j}"] = np.full_like(t, 3000.0 if (T_sat and j == 1) else 100.0 * j)
+        cols[f"{PLANT}.T{j}_actual"] = cols[f"{CONTROLLER}.T{j}"]
+    cols[f"{CONTROLLER}.T2"] = np.full_like(t, T2)
+    if T_sat:
+        cols[f"{CONTROLLER}.T1"][2001:2401] = 3000.0 * (1 - 1e-12)   # counts as saturated
+        cols[f"{CONTROLLER}.T1"][:2001] = 100.0
+        cols[f"{CONTROLLER}.T1"][2401:] = 100.0
+    return RunResult(t, cols, 4000, 4000, "gauss-seidel", [CONTROLLER, PLANT], 0.01, 0.1,
+                     supervision={"T_max": 3000.0})
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return parse_campaign(tomllib.loads(SPEC_TEXT), "s.toml")
+
+
+def faulty_draw(spec, time: float = 12.0):
+    d = next(draw_run(spec, i) for i in range(10) if draw_run(spec, i).fault_thruster)
+    return replace(d, fault_thruster=2, fault_kind="stuck", fault_type=1, fault_value=2000.0, fault_time=time)
+
+
+def free_draw(spec):
+    return next(draw_run(spec, i) for i in range(10) if not draw_run(spec, i).fault_thruster)
+
+
+def test_a_known_false_alarm_in_a_fault_free_run(spec) -> None:
+    d = free_draw(spec)
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(20.0, 1)], fault_thruster=[]))
+    assert r["false_alarm"] is True and r["n_alarms"] == 1 and r["declared_fault_free"] is False
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(20.0, 1)], fault_thruster=[(20.5, 3), (22.0, 0)]))
+    assert r["declared_fault_free"] is True          # declared and cleared later: still declared
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[], fault_thruster=[]))
+    assert r["false_alarm"] is False and r["declared_fault_free"] is False and not r["loss_of_control"]
+
+
+def test_a_known_delay_and_correct_isolation(spec) -> None:
+    d = faulty_draw(spec, 12.0)
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(12.25, 1)], fault_thruster=[(12.4, 2)]))
+    assert r["detected"] is True and r["false_alarm"] is False and r["alarms_before_fault"] == 0
+    assert r["detection_delay"] == pytest.approx(0.25, abs=1e-9)
+    assert r["isolation_delay"] == pytest.approx(0.40, abs=1e-9)
+    assert r["correct_isolation"] is True
+    assert r["fault_size"] == pytest.approx(1500.0) and r["significant"] and r["abrupt"]   # |2000 - 500|
+
+
+def test_an_alarm_before_the_fault_is_counted_and_is_no_detection(spec) -> None:
+    d = faulty_draw(spec, 12.0)
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(8.0, 1)], fault_thruster=[(8.5, 1)]))
+    assert r["alarms_before_fault"] == 1 and r["false_alarm"] is True
+    assert r["detected"] is False and r["detection_delay"] is None and r["correct_isolation"] is False
+    # re-armed after the false alarm: a second alarm after the fault is its detection
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(8.0, 1), (12.1, 2)],
+                                             fault_thruster=[(12.3, 2)]))
+    assert r["alarms_before_fault"] == 1 and r["detected"] is True
+    assert r["detection_delay"] == pytest.approx(0.1, abs=1e-9)
+
+
+def test_fault_size_uses_the_command_at_the_fault_time(spec) -> None:
+    d = faulty_draw(spec, 12.0)
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[], fault_thruster=[], T2=1500.0))
+    assert r["fault_size"] == pytest.approx(500.0) and r["significant"] is False and r["detected"] is False
+
+
+def test_loss_of_control_deviation_rms_and_saturation(spec) -> None:
+    d = faulty_draw(spec, 12.0)
+    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(12.1, 1)], fault_thruster=[(12.2, 2)],
+                                             spin_from=20.0))
+    assert r["loss_of_control"] is True and r["last_yaw_err_max"] > 45.0
+    assert r["post_fault_yaw_dev"] == pytest.approx(math.degrees(20.0), rel=1e-6)
+    d0 = free_draw(spec)
+    r = reduce_family_run(spec, d0, synthetic(spec, d0, n_alarms=[], fault_thruster=[], offset=0.02, T_sat=True))
+    assert r["sk_rms_pos"] == pytest.approx(0.02, rel=1e-9) and r["sk_rms_yaw_deg"] == pytest.approx(0.0, abs=1e-12)
+    assert r["saturation_fraction"] == pytest.approx(400 / 4000)
+    assert not r["loss_of_control"]
+    r = reduce_family_run(spec, d0, synthetic(spec, d0, n_alarms=[], fault_thruster=[], offset=1.5))
+    assert r["loss_of_control"] is True and r["last_pos_err_max"] == pytest.approx(1.5)
+
+
+def test_family_statistics_on_hand_built_rows(spec) -> None:
+    d, d0 = faulty_draw(spec, 12.0), free_draw(spec)
+    rows = [
+        reduce_family_run(spec, d0, synthetic(spec, d0, n_alarms=[], fault_thruster=[])),
+        reduce_family_run(spec, replace(d0, index=100), synthetic(spec, d0, n_alarms=[(30.0, 1)], fault_thruster=[])),
+        reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(12.2, 1)], fault_thruster=[(12.3, 2)])),
+        reduce_family_run(spec, replace(d, index=101), synthetic(spec, d, n_alarms=[(12.4, 1)],
+                                                                 fault_thruster=[(12.5, 4)])),
+        reduce_family_run(spec, replace(d, index=102), synthetic(spec, d, n_alarms=[], fault_thruster=[])),
+        reduce_family_run(spec, replace(d, index=103), synthetic(spec, d, n_alarms=[], fault_thruster=[], T2=1500.0)),
+    ]
+    fams = family_stats(rows)
+    g = fams["station"]
+    assert (g["fault_free_runs"], g["false_alarms"], g["false_alarm_runs"]) == (2, 1, [100])
+    assert (g["faulty_runs"], g["significant_faults"]) == (4, 3)
+    assert g["detected"] == pytest.approx(2 / 3) and g["isolated_correctly"] == pytest.approx(1 / 3)
+    assert g["detection_delay_abrupt"]["median"] == pytest.approx(0.3, abs=1e-9)
+    assert g["missed_runs"] == [102] and sorted(g["misisolated_runs"]) == [101, 102]
+    assert g["small_faults"]["runs"] == 1 and g["small_faults"]["detected"] == 0.0
+    assert fams["all"]["runs"] == 6
+    md = summary_markdown(summarize(rows))
+    assert "#### Per family" in md and "| station | 6 (0) | 1 / 0 of 2 |" in md
+    json.dumps(summarize(rows))                     # summary.json is plain JSON
+
+
+# ---------------------------------------------------------------------------------- end to end
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return private_fmu_copies(tmp_path_factory.mktemp("fmus"))
+
+
+def test_a_small_family_campaign_runs_in_worker_processes(fmus, tmp_path: Path) -> None:
+    text = SPEC_TEXT.replace("runs = 10", "runs = 2") + f"""
+[[family]]
+name = "wp"
+kind = "waypoints"
+runs = 2
+radius = 1.0
+hold = [1.0, 2.0]
+[[family]]
+name = "cs"
+kind = "current-step"
+runs = 2
+change_time = [10.0, 20.0]
+"""
+    text = text.replace("[simulation]", f'[simulation]\nplant = "{fmus[0]}"\ncontroller = "{fmus[1]}"')
+    f = tmp_path / "fam.toml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "cosim", "campaign", str(f), "--out", str(out), "--workers", "2",
+                           "--no-progress"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert sorted(r["index"] for r in rows) == list(range(6))
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    assert {r["family"] for r in rows} == {"station", "wp", "cs"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["families"]) == {"station", "wp", "cs", "all"}
+    assert summary["families"]["all"]["runs"] == 6
+    assert "#### Per family" in (out / "summary.md").read_text()
+    for png in ("family_rates.png", "family_faults.png", "confusion.png"):
+        assert (out / png).stat().st_size > 5000
+    wp = [r for r in rows if r["family"] == "wp"]
+    assert all(r["n_waypoints"] >= 2 and r["waypoints_reached"] is not None for r in wp)
+    cs = [r for r in rows if r["family"] == "cs"]
+    assert all(10.0 <= r["change_time"] <= 20.0 for r in cs)
