@@ -129,6 +129,8 @@ def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, pl
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     csv = write_csv(result, out / "results.csv")
+    if result.supervision.get("waypoints"):   # when each waypoint became the set point, when it was reached
+        extra = {**(extra or {}), "mission": result.supervision}
     summary = summarize(result, scenario, extra)
     figs: list[Path] = []
     if plots and len(result.time) > 1:

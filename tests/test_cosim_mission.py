@@ -329,3 +329,6 @@ def test_run_results_show_the_mission_path(fmus, tmp_path: Path) -> None:
     path = tmp_path / "fig6_path.png"
     assert path in out.figures and path.stat().st_size > 10_000
     assert "fig6_path.png" in (tmp_path / "report.md").read_text()
+    import json
+    mission = json.loads((tmp_path / "summary.json").read_text())["mission"]
+    assert [w["activated_s"] for w in mission["waypoints"]] == [w["activated_s"] for w in r.supervision["waypoints"]]
