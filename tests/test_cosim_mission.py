@@ -332,3 +332,12 @@ def test_run_results_show_the_mission_path(fmus, tmp_path: Path) -> None:
     import json
     mission = json.loads((tmp_path / "summary.json").read_text())["mission"]
     assert [w["activated_s"] for w in mission["waypoints"]] == [w["activated_s"] for w in r.supervision["waypoints"]]
+
+
+def test_the_shipped_mission_example_runs(fmus) -> None:
+    from cosim.scenario import load_scenario, default_scenario_path
+    sc = load_scenario(default_scenario_path().with_name("mission.toml"))
+    assert len(sc.waypoints) == 4 and len(sc.current_changes) == 2 and sc.record_steps(0.01) == 5
+    r = simulate(sc, fmus[0], fmus[1])
+    assert r.completed and len(r.time) == 4001
+    assert all(w["activated_s"] is not None for w in r.supervision["waypoints"])
