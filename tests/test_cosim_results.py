@@ -83,7 +83,7 @@ def test_report_shows_only_the_figures_of_this_run(tmp_path: Path) -> None:
     sc = parse_scenario("")
     t = np.arange(0, 101) * 0.1
     first = write_outputs(_result(t), sc, tmp_path)
-    assert len(first.figures) == 4 and all(f"]({f.name})" in first.report.read_text() for f in first.figures)
+    assert len(first.figures) == 5 and all(f"]({f.name})" in first.report.read_text() for f in first.figures)
     again = write_outputs(_result(t), sc, tmp_path, plots=False)   # the PNGs of the first run stay behind
     assert again.figures == [] and all(f.exists() for f in first.figures)
     assert "![" not in again.report.read_text()
