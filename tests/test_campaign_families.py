@@ -348,3 +348,42 @@ change_time = [10.0, 20.0]
     assert all(r["n_waypoints"] >= 2 and r["waypoints_reached"] is not None for r in wp)
     cs = [r for r in rows if r["family"] == "cs"]
     assert all(10.0 <= r["change_time"] <= 20.0 for r in cs)
+
+
+def test_design_conditions_run_at_every_step_and_noise_level(fmus) -> None:
+    """One short run per communication step (1, 10, 25 ms) and per noise level of the design
+    campaign, in every family: each completes with its row filled in, or - a noisy run on a plant
+    without the sensor model - is an error row saying so, never a silently noise-free run."""
+    from cosim.campaign import Conditions
+    from cosim.campaign_run import RunTask, run_one
+    spec = load_campaign(DESIGN_CAMPAIGN)
+    short = tuple(replace(f, conditions=replace(f.conditions, horizon=12.0, fault_time=(1.0, 6.0), settle=6.0,
+                                                 change_time=(2.0, 5.0), ramp=(1.0, 3.0), hold=(0.5, 1.0),
+                                                 radius=0.5))
+                  for f in spec.families)
+    spec = replace(spec, families=short)
+    assert all(isinstance(f.conditions, Conditions) for f in spec.families)
+    from cosim.fmu import FMUComponent
+    with FMUComponent(fmus[0], PLANT) as p:
+        has_sensor = p.has_variable("sensor_sigma_x")
+    wanted: dict[tuple, int] = {}
+    for i in range(4 * spec.runs):     # past spec.runs the family pattern repeats with new draws
+        d = draw_run(spec, i)
+        wanted.setdefault(("noise", d.sigma_xy), i)
+        if has_sensor or not d.sigma_xy:   # every family at every step, runnable on this plant
+            wanted.setdefault((d.kind, d.step, d.fault_kind == "none"), i)
+    assert {k[1] for k in wanted if k[0] == "noise"} == {0.0, 0.005, 0.02, 0.05}
+    assert {(k[0], k[1]) for k in wanted if k[0] != "noise"} == {
+        (kind, h) for kind in ("station", "waypoints", "current-step", "current-ramp") for h in (0.001, 0.01, 0.025)}
+    for i in sorted(set(wanted.values())):
+        d = draw_run(spec, i)
+        row = run_one(RunTask(spec, i, str(fmus[0]), str(fmus[1])))
+        if d.sigma_xy and not has_sensor:
+            assert row["status"] == "error" and "no sensor model" in row["error"], row
+            continue
+        assert row["status"] == "ok", row["error"]
+        assert row["family"] == d.family and row["step"] == d.step and row["loss_of_control"] is not None
+        if d.fault_thruster:
+            assert row["fault_size"] is not None and row["alarms_before_fault"] is not None
+        else:
+            assert row["saturation_fraction"] is not None and row["declared_fault_free"] is not None
