@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from .campaign import NOMINAL, CampaignSpec, RunDraw, draw_run, family_of_draw
+from .mission import wrap_pi
 
 __all__ = ["RunTask", "run_one", "simulate", "reduce_run", "reduce_family_run", "ROW_FIELDS", "PLANT_RECORD",
            "CONTROLLER_RECORD", "CONTROLLER_OPTIONAL", "SIGNIFICANT_FAULT", "LOSS_WINDOW"]
@@ -312,7 +313,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
     row["reference"] = ref_name
     x, y, phi = (np.asarray(result[f"{PLANT}.{v}"], dtype=float) for v in ("x", "y", "phi"))
     pos_err = np.hypot(x - xr, y - yr)
-    yaw_err = np.degrees(np.abs(phi - pr))
+    yaw_err = np.degrees(np.abs(wrap_pi(phi - pr)))   # as the controller takes it: the short way round
     if faulty:
         sel = t >= tf
         if np.any(sel):
@@ -322,7 +323,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
     sx, sy, sphi = _set_points(spec, draw, result, len(t))
     last = t >= t[-1] - LOSS_WINDOW
     lp = float(np.max(np.hypot(x[last] - sx[last], y[last] - sy[last])))
-    ly = float(np.max(np.degrees(np.abs(phi[last] - sphi[last]))))
+    ly = float(np.max(np.degrees(np.abs(wrap_pi(phi[last] - sphi[last])))))
     row["last_pos_err_max"], row["last_yaw_err_max"] = _finite_or_none(lp), _finite_or_none(ly)
     row["loss_of_control"] = not (lp <= LOSS_POSITION and ly <= LOSS_YAW_DEG)
     if not draw.waypoints and c is not None:
@@ -332,7 +333,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
         if np.count_nonzero(sk) >= 2:
             e = np.hypot(x[sk] - sx[sk], y[sk] - sy[sk])
             row["sk_rms_pos"] = _finite_or_none(float(np.sqrt(np.mean(e * e))))
-            ey = np.degrees(phi[sk] - sphi[sk])
+            ey = np.degrees(wrap_pi(phi[sk] - sphi[sk]))
             row["sk_rms_yaw_deg"] = _finite_or_none(float(np.sqrt(np.mean(ey * ey))))
     t_max = result.supervision.get("T_max")
     if not faulty and t_max:

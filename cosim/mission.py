@@ -15,8 +15,9 @@ Waypoint switching (all decided on step indices, so every backend splits the run
 * the first waypoint is the set point from the start unless it has an ``at`` later than the start
   (then the scenario's ``[set_point]`` holds until then); the last one holds to the end.
 
-The yaw error of the arrival test is the plain difference ``phi - phi_ref`` (the controller
-regulates the unwrapped angle, so 350 deg is not -10 deg to it).
+The yaw error of the arrival test is ``phi - phi_ref`` wrapped to (-180, 180] deg, as the
+controller takes it (it turns the short way: a waypoint at 170 deg from -170 deg is 20 deg away, and
+the plant's unwrapped phi ends at -190 deg).
 
 A current change moves (Vcx, Vcy) from its value at ``time`` to the target, at once (``ramp = 0``)
 or linearly over ``ramp`` seconds; during a ramp the value is set before every step.
@@ -34,7 +35,7 @@ from .component import Component
 from .master import Supervisor
 from .system import CONTROLLER, PLANT
 
-__all__ = ["Waypoint", "CurrentChange", "Sensor", "MissionSupervisor", "step_at",
+__all__ = ["Waypoint", "CurrentChange", "Sensor", "MissionSupervisor", "step_at", "wrap_pi",
            "DEFAULT_POSITION_TOLERANCE", "DEFAULT_YAW_TOLERANCE_DEG"]
 
 DEFAULT_POSITION_TOLERANCE = 0.1   # m
@@ -80,6 +81,11 @@ class Sensor:
                 "sensor_bias_x": self.bias_x, "sensor_bias_y": self.bias_y,
                 "sensor_bias_phi": math.radians(self.bias_phi_deg),
                 "sensor_seed": self.seed, "sensor_period": self.period}
+
+
+def wrap_pi(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (-pi, pi] (the controller's yaw error)."""
+    return -np.remainder(np.pi - np.asarray(a, dtype=float), 2 * np.pi) + np.pi
 
 
 def step_at(time: float, t0: float, h: float) -> int:
@@ -174,7 +180,7 @@ class MissionSupervisor(Supervisor):
         x, y, phi = self.waypoints[self.cur].pose
         seg = rows[j0:]
         ok = ((np.hypot(seg[:, self.cx] - x, seg[:, self.cy] - y) <= self.tol_pos)
-              & (np.abs(seg[:, self.cphi] - phi) <= self.tol_yaw))
+              & (np.abs(wrap_pi(seg[:, self.cphi] - phi)) <= self.tol_yaw))
         hit = np.flatnonzero(ok)
         if hit.size:
             self.arrived = n0 + j0 + int(hit[0])

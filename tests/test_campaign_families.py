@@ -271,7 +271,7 @@ def test_loss_of_control_deviation_rms_and_saturation(spec) -> None:
     r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(12.1, 1)], fault_thruster=[(12.2, 2)],
                                              spin_from=20.0))
     assert r["loss_of_control"] is True and r["last_yaw_err_max"] > 45.0
-    assert r["post_fault_yaw_dev"] == pytest.approx(math.degrees(20.0), rel=1e-6)
+    assert 179.0 < r["post_fault_yaw_dev"] <= 180.0      # spinning: the wrapped error goes all the way round
     d0 = free_draw(spec)
     r = reduce_family_run(spec, d0, synthetic(spec, d0, n_alarms=[], fault_thruster=[], offset=0.02, T_sat=True))
     assert r["sk_rms_pos"] == pytest.approx(0.02, rel=1e-9) and r["sk_rms_yaw_deg"] == pytest.approx(0.0, abs=1e-12)

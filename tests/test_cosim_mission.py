@@ -341,3 +341,18 @@ def test_the_shipped_mission_example_runs(fmus) -> None:
     r = simulate(sc, fmus[0], fmus[1])
     assert r.completed and len(r.time) == 4001
     assert all(w["activated_s"] is not None for w in r.supervision["waypoints"])
+
+
+def test_yaw_arrival_takes_the_short_way_round(fmus) -> None:
+    """The controller wraps its yaw error: from 0 deg a waypoint at 350 deg is reached at -10 deg."""
+    from cosim.mission import wrap_pi
+    assert np.allclose(wrap_pi(np.array([math.radians(-370.0), math.pi, -math.pi])),
+                       [math.radians(-10.0), math.pi, math.pi])
+    text = ("[experiment]\nstop = 30.0\nstep = 0.01\n[fault]\ntype = \"none\"\n"
+            "[[waypoint]]\nx = 0.3\ny = 0.0\nphi_deg = 350.0\nhold = 1.0\n"
+            "[[waypoint]]\nx = 0.0\ny = 0.0\nphi_deg = 0.0\nhold = 1.0\n")
+    r = run(fmus, text)
+    wps = r.supervision["waypoints"]
+    assert wps[0]["arrived_s"] is not None and wps[1]["activated_s"] is not None, wps
+    k = int(round(wps[0]["arrived_s"] / r.step_size))
+    assert abs(math.degrees(r[f"{PLANT}.phi"][k]) + 10.0) <= 3.0   # at -10 deg, not 350
