@@ -356,3 +356,30 @@ def test_yaw_arrival_takes_the_short_way_round(fmus) -> None:
     assert wps[0]["arrived_s"] is not None and wps[1]["activated_s"] is not None, wps
     k = int(round(wps[0]["arrived_s"] / r.step_size))
     assert abs(math.degrees(r[f"{PLANT}.phi"][k]) + 10.0) <= 3.0   # at -10 deg, not 350
+
+
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_the_stepping_window_changes_no_value(fmus, backend: str) -> None:
+    """The master steps through a window of chunk + 1 rows: any window gives the same run."""
+    out = []
+    for chunk in (2000, 7, 1):
+        with FMUComponent(fmus[0], PLANT) as p, FMUComponent(fmus[1], CONTROLLER) as c:
+            m = Master([c, p], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], backend=backend)
+            out.append(m.run(3.0, 0.01, chunk=chunk, parameters={PLANT: {"fault_thruster": 1, "fault_type": 1,
+                                                                           "fault_time": 1.5, "fault_value": 1500.0}}))
+    for r in out[1:]:
+        assert r.completed and len(r.time) == 301
+        for k in out[0].columns:
+            assert np.array_equal(out[0][k], r[k]), k
+
+
+def test_a_run_that_fails_keeps_its_last_step_also_between_kept_rows(fmus) -> None:
+    for backend in ("compiled", "python"):
+        with FMUComponent(fmus[0], PLANT) as p, FMUComponent(fmus[1], CONTROLLER) as c:
+            def progress(done: int, total: int) -> None:
+                if done == 500:
+                    p._raw("fmi2Terminate")
+            m = Master([c, p], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], backend=backend)
+            r = m.run(10.0, 0.01, chunk=250, record_every=7, progress=progress)
+        assert not r.completed and r.steps_done == 500 and r.stopped_in == PLANT
+        assert r.time[-1] == pytest.approx(5.0) and r.time[-2] == pytest.approx(4.97)
