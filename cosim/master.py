@@ -588,6 +588,7 @@ class Master:
         raises _Stop with what happened."""
         n_done = 0
         reported = 0
+        row = 0                       # the window row holding step n_done
         try:
             while n_done < n_steps:
                 n1 = min(n_steps, n_done + chunk)
@@ -595,7 +596,7 @@ class Master:
                     n1 = min(n1, max(n_done + 1, supervisor.next_stop(n_done)))
                 out = self.backend.advance(n_done, n1)
                 n0, n_done = n_done, out.steps_done
-                m = n_done - n0
+                m = row = n_done - n0
                 keep.take(n0, W[:m + 1], WI[:m + 1])
                 if progress is not None and (n_done - reported >= chunk or n_done == n_steps or m < n1 - n0):
                     reported = n_done
@@ -627,8 +628,10 @@ class Master:
                 if m:   # the window's last row is the next segment's row 0
                     W[0] = W[m]
                     WI[0] = WI[m]
+                    row = 0
             keep.last(n_done, W[0], WI[0])
-        except KeyboardInterrupt as exc:
+        except KeyboardInterrupt as exc:   # in a progress callback or the supervisor
+            keep.last(n_done, W[row], WI[row])
             raise _Stop(n_done, exc, None, interrupted=True) from None
         return n_done
 
