@@ -70,7 +70,7 @@ def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
     if scenario.sensor is not None:
         missing = [k for k in scenario.sensor.parameters() if not comps[PLANT].has_variable(k)]
         if missing:
-            raise ScenarioError(f"scenario {scenario.source}: [sensor] the plant FMU {comps[PLANT].name} has no "
+            raise ScenarioError(f"scenario {scenario.source}: [sensor] the plant FMU has no "
                                 f"sensor model ({', '.join(missing)} missing): rebuild it or drop [sensor]")
 
 

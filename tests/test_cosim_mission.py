@@ -187,7 +187,7 @@ def test_sensor_settings_reach_the_plant_or_are_refused(fmus) -> None:
     with FMUComponent(fmus[0], PLANT) as p:
         has_sensor = p.has_variable("sensor_sigma_x") and p.has_variable("x_meas")
     if not has_sensor:
-        with pytest.raises(ScenarioError, match=r"\[sensor\] the plant FMU .* has no sensor model"):
+        with pytest.raises(ScenarioError, match=r"\[sensor\] the plant FMU has no sensor model \(sensor_sigma_x"):
             run(fmus, text)
         return
     r = run(fmus, text)
