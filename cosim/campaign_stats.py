@@ -120,6 +120,8 @@ def summarize(rows: Sequence[dict[str, Any]], spec_json: dict[str, Any] | None =
     }
     if any(r.get("family") for r in rows):
         summary["families"] = family_stats(rows)
+        summary["by_noise"] = dimension_stats(rows, "noise")
+        summary["by_step"] = dimension_stats(rows, "step")
     if spec_json is not None:
         summary["campaign"] = spec_json
     return summary
@@ -189,14 +191,27 @@ def family_stats(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _noise_label(r: dict[str, Any]) -> str:
+    return f"{r.get('sigma_xy') or 0:g} m / {r.get('sigma_phi_deg') or 0:g} deg"
+
+
+def dimension_stats(rows: Sequence[dict[str, Any]], dimension: str) -> dict[str, dict[str, Any]]:
+    """The family figures grouped by a drawn dimension instead: ``noise`` (sigma_xy / sigma_phi)
+    or ``step`` (the communication step), over all families."""
+    key = _noise_label if dimension == "noise" else (lambda r: f"{r.get('step') or 0:g} s")
+    order = sorted({key(r) for r in rows if r.get("family")}, key=lambda k: float(k.split()[0]))
+    return {k: _group([r for r in rows if r.get("family") and key(r) == k]) for k in order}
+
+
 def _m(v: float | None, digits: int = 3) -> str:
     return "n/a" if v is None else f"{v:.{digits}g}"
 
 
-def families_markdown(fams: dict[str, dict[str, Any]]) -> str:
-    """The per-family tables of a family campaign."""
-    lines = ["#### Per family", "",
-             "| family | runs (failed) | fault-free: false alarms / thruster declared | faulty: alarms before "
+def families_markdown(fams: dict[str, dict[str, Any]], title: str = "Per family",
+                      detail: bool = True, column: str = "family") -> str:
+    """The per-family tables of a family campaign (or, with ``title``, per drawn dimension)."""
+    lines = [f"#### {title}", "",
+             f"| {column} | runs (failed) | fault-free: false alarms / thruster declared | faulty: alarms before "
              "the fault | faults >= 1000 N | detected | delay median / p90 (abrupt) | isolated correctly | "
              "post-fault deviation max | loss of control |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -209,6 +224,8 @@ def families_markdown(fams: dict[str, dict[str, Any]]) -> str:
             f"{_pct(g['detected'])} | {_s(d['median'])} / {_s(d['p90'])} | {_pct(g['isolated_correctly'])} | "
             f"{_m(g['post_fault_pos_dev_max_m'])} m / {_m(g['post_fault_yaw_dev_max_deg'])} deg | "
             f"{g['loss_of_control']} |")
+    if not detail:
+        return "\n".join(lines) + "\n"
     lines += ["", "| family | noise (sigma_xy m, sigma_phi deg) | steps [s] | station-keeping RMS max: position / yaw | "
               "thrust saturation (fault-free): runs / max fraction | faults < 1000 N: runs, detected, isolated |",
               "|---|---|---|---|---|---|"]
@@ -295,4 +312,9 @@ def summary_markdown(s: dict[str, Any], title: str = "Campaign summary") -> str:
     text = "\n".join(lines) + "\n"
     if s.get("families"):
         text += "\n" + families_markdown(s["families"])
+        for key, title, column in (("by_noise", "Per noise level", "noise (sigma_xy / sigma_phi)"),
+                                   ("by_step", "Per communication step", "step")):
+            if len(s.get(key) or {}) > 1:
+                text += "\n" + families_markdown({**s[key], "all": s["families"]["all"]}, title, detail=False,
+                                                  column=column)
     return text

@@ -303,6 +303,13 @@ def test_family_statistics_on_hand_built_rows(spec) -> None:
     assert fams["all"]["runs"] == 6
     md = summary_markdown(summarize(rows))
     assert "#### Per family" in md and "| station | 6 (0) | 1 / 0 of 2 |" in md
+    # grouped by the drawn dimensions too: two noise levels here
+    noisy = [dict(r, sigma_xy=0.05, sigma_phi_deg=0.5) if r["index"] in (100, 101) else r for r in rows]
+    s = summarize(noisy)
+    assert list(s["by_noise"]) == ["0 m / 0 deg", "0.05 m / 0.5 deg"]
+    assert s["by_noise"]["0.05 m / 0.5 deg"]["false_alarms"] == 1 and s["by_noise"]["0 m / 0 deg"]["false_alarms"] == 0
+    assert s["by_noise"]["0.05 m / 0.5 deg"]["misisolated_runs"] == [101]
+    assert "#### Per noise level" in summary_markdown(s) and "#### Per communication step" not in summary_markdown(s)
     json.dumps(summarize(rows))                     # summary.json is plain JSON
 
 
