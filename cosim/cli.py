@@ -24,6 +24,7 @@ import logging
 import math
 import sys
 import time
+import dataclasses
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -152,6 +153,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--step", type=_positive, metavar="S", help="communication step in s (default: the scenario's, "
                    "else the controller FMU's DefaultExperiment stepSize)")
     p.add_argument("--stop", type=_positive, metavar="S", help="stop time in s (default: the scenario's)")
+    p.add_argument("--record-every", type=int, metavar="K", help="keep every K-th communication point (default: "
+                   "the scenario's record_every / record_interval, else all); long missions need it")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
     p.add_argument("--backend", default="auto", metavar="NAME",
@@ -169,7 +172,9 @@ def _run(a: argparse.Namespace) -> int:
     from .master import BACKENDS
 
     sc = load_scenario(a.scenario)
-    sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop)
+    if a.record_every is not None:   # replaces the file's recording interval, whichever way it is given
+        sc = dataclasses.replace(sc, record_interval=None)
+    sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop, record_every=a.record_every)
     if a.backend not in BACKENDS:
         try:
             importlib.import_module("cosim.fastloop")  # registers "compiled"

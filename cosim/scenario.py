@@ -362,7 +362,7 @@ def _check_experiment(sc: Scenario, source: str) -> None:
         kept = "" if every == 1 else f", {big(rows)} rows kept at every {every}th"
         raise bad(f"stop - start = {horizon:.10g} s needs {big(n)} steps of {sc.step:g} s{kept}; the limit is "
                   f"{MAX_RECORDED_ROWS} recorded rows (each is kept in memory and written to results.csv): "
-                  f"set [experiment] record_every or record_interval")
+                  f"set [experiment] record_every or record_interval (rov-cosim run --record-every)")
     if max(abs(sc.start), abs(sc.stop)) / sc.step > MAX_TIME_TO_STEP:
         raise bad(f"step ({sc.step:g} s) is too small to be resolved at t = {max(abs(sc.start), abs(sc.stop)):g} s "
                   f"(|t|/step must stay below {MAX_TIME_TO_STEP:g} in double precision)")

@@ -383,3 +383,16 @@ def test_a_run_that_fails_keeps_its_last_step_also_between_kept_rows(fmus) -> No
             r = m.run(10.0, 0.01, chunk=250, record_every=7, progress=progress)
         assert not r.completed and r.steps_done == 500 and r.stopped_in == PLANT
         assert r.time[-1] == pytest.approx(5.0) and r.time[-2] == pytest.approx(4.97)
+
+
+def test_cli_record_every_keeps_a_long_run_in_bounded_rows(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "cosim", "run", "--stop", "2000", "--no-plots", "--out", str(tmp_path)]
+    refused = subprocess.run(cmd[:5] + ["20000"] + cmd[6:], capture_output=True, text=True, cwd=root)
+    assert refused.returncode == 2 and "--record-every" in refused.stderr
+    p = subprocess.run(cmd + ["--record-every", "100"], capture_output=True, text=True, cwd=root, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = (tmp_path / "results.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2001 and lines[-1].startswith("2000")
