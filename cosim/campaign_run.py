@@ -231,25 +231,28 @@ def _first(mask: np.ndarray) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
-def _references(spec: CampaignSpec, draw: RunDraw, result: Any) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+Series = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _references(spec: CampaignSpec, draw: RunDraw, result: Any) -> tuple[str, Series]:
     """The reference a run is judged against, per recorded row: the controller's reference
     trajectory (x_d, y_d, phi_d) when it has one, else the active set point (the recorded
     x_ref, y_ref, phi_ref of a mission, else the constant set point)."""
     from .system import CONTROLLER
-    n = len(result.time)
     if all(f"{CONTROLLER}.{v}_d" in result.columns for v in ("x", "y", "phi")):
-        return ("trajectory",) + tuple(np.asarray(result[f"{CONTROLLER}.{v}_d"], dtype=float)  # type: ignore[return-value]
-                                       for v in ("x", "y", "phi"))
-    return ("set point",) + _set_points(spec, draw, result, n)  # type: ignore[return-value]
+        x, y, phi = (np.asarray(result[f"{CONTROLLER}.{v}_d"], dtype=float) for v in ("x", "y", "phi"))
+        return "trajectory", (x, y, phi)
+    return "set point", _set_points(spec, draw, result)
 
 
-def _set_points(spec: CampaignSpec, draw: RunDraw, result: Any, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _set_points(spec: CampaignSpec, draw: RunDraw, result: Any) -> Series:
     from .system import CONTROLLER
     if all(f"{CONTROLLER}.{v}_ref" in result.columns for v in ("x", "y", "phi")):
-        return tuple(np.asarray(result[f"{CONTROLLER}.{v}_ref"], dtype=float)  # type: ignore[return-value]
-                     for v in ("x", "y", "phi"))
-    sp = draw.set_point or spec.set_point
-    return tuple(np.full(n, v) for v in sp)  # type: ignore[return-value]
+        x, y, phi = (np.asarray(result[f"{CONTROLLER}.{v}_ref"], dtype=float) for v in ("x", "y", "phi"))
+        return x, y, phi
+    n = len(result.time)
+    x0, y0, phi0 = draw.set_point or spec.set_point
+    return np.full(n, x0), np.full(n, y0), np.full(n, phi0)
 
 
 def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[str, Any]:
@@ -309,7 +312,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
         row["fault_size"] = abs(draw.fault_value - t_cmd)
         row["significant"] = row["fault_size"] >= SIGNIFICANT_FAULT
         row["abrupt"] = draw.fault_kind in ("stuck", "dead")
-    ref_name, xr, yr, pr = _references(spec, draw, result)
+    ref_name, (xr, yr, pr) = _references(spec, draw, result)
     row["reference"] = ref_name
     x, y, phi = (np.asarray(result[f"{PLANT}.{v}"], dtype=float) for v in ("x", "y", "phi"))
     pos_err = np.hypot(x - xr, y - yr)
@@ -320,7 +323,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
             row["post_fault_pos_dev"] = _finite_or_none(float(np.max(pos_err[sel])))
             row["post_fault_yaw_dev"] = _finite_or_none(float(np.max(yaw_err[sel])))
     # loss of control: against the set point (the mission's target), not a trajectory that might follow
-    sx, sy, sphi = _set_points(spec, draw, result, len(t))
+    sx, sy, sphi = _set_points(spec, draw, result)
     last = t >= t[-1] - LOSS_WINDOW
     lp = float(np.max(np.hypot(x[last] - sx[last], y[last] - sy[last])))
     ly = float(np.max(np.degrees(np.abs(wrap_pi(phi[last] - sphi[last])))))

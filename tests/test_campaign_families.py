@@ -394,3 +394,20 @@ def test_design_conditions_run_at_every_step_and_noise_level(fmus) -> None:
             assert row["fault_size"] is not None and row["alarms_before_fault"] is not None
         else:
             assert row["saturation_fraction"] is not None and row["declared_fault_free"] is not None
+
+
+def test_the_reference_trajectory_is_the_reference_when_the_controller_has_one(spec) -> None:
+    """With x_d, y_d, phi_d recorded the post-fault deviation is measured against them (a fault
+    during a move is not charged the distance still to go); loss of control stays against the
+    set point."""
+    d = faulty_draw(spec, 12.0)
+    res = synthetic(spec, d, n_alarms=[(12.1, 1)], fault_thruster=[(12.2, 2)], offset=0.3)
+    sp = spec.set_point
+    res.columns[f"{CONTROLLER}.x_d"] = np.full_like(res.time, sp[0] + 0.25)
+    res.columns[f"{CONTROLLER}.y_d"] = np.full_like(res.time, sp[1])
+    res.columns[f"{CONTROLLER}.phi_d"] = np.full_like(res.time, sp[2] + 2 * math.pi)   # wrapped: no error
+    r = reduce_family_run(spec, d, res)
+    assert r["reference"] == "trajectory"
+    assert r["post_fault_pos_dev"] == pytest.approx(0.05, abs=1e-12)
+    assert r["post_fault_yaw_dev"] == pytest.approx(0.0, abs=1e-9)
+    assert r["last_pos_err_max"] == pytest.approx(0.3, abs=1e-12) and not r["loss_of_control"]
