@@ -47,7 +47,7 @@ ROW_FIELDS = [
     "fault_size", "max_pos_dev", "max_yaw_dev", "final_pos_err", "wall_time", "cpu_time",
     # family campaigns
     "family", "kind", "step", "sigma_xy", "sigma_phi_deg", "n_waypoints", "waypoints_reached",
-    "change_time", "change_ramp", "Vcx_after", "Vcy_after", "n_alarms", "alarms_before_fault",
+    "change_time", "change_ramp", "Vcx_after", "Vcy_after", "n_alarms", "n_unexplained", "alarms_before_fault",
     "declared_fault_free", "significant", "abrupt", "post_fault_pos_dev", "post_fault_yaw_dev",
     "loss_of_control", "last_pos_err_max", "last_yaw_err_max", "sk_rms_pos", "sk_rms_yaw_deg",
     "saturation_fraction", "reference",
@@ -289,6 +289,8 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
         fd = np.asarray(result[f"{CONTROLLER}.fault_detected"], dtype=np.int64) != 0
         alarms = np.cumsum(np.r_[fd[0], fd[1:] & ~fd[:-1]])
     row["n_alarms"] = int(alarms[-1])
+    if f"{CONTROLLER}.n_unexplained" in cols:   # alarms cleared as "not a single-thruster fault"
+        row["n_unexplained"] = int(result[f"{CONTROLLER}.n_unexplained"][-1])
     if not faulty:
         row["false_alarm"] = bool(alarms[-1] > 0)
         row["declared_fault_free"] = bool(np.any(isolated_series != 0))

@@ -230,8 +230,11 @@ def free_draw(spec):
 
 def test_a_known_false_alarm_in_a_fault_free_run(spec) -> None:
     d = free_draw(spec)
-    r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(20.0, 1)], fault_thruster=[]))
+    res = synthetic(spec, d, n_alarms=[(20.0, 1)], fault_thruster=[])
+    res.columns[f"{CONTROLLER}.n_unexplained"] = np.where(res.time >= 20.3, 1, 0).astype(np.int32)
+    r = reduce_family_run(spec, d, res)
     assert r["false_alarm"] is True and r["n_alarms"] == 1 and r["declared_fault_free"] is False
+    assert r["n_unexplained"] == 1          # raised, then cleared as not a thruster fault: still a false alarm
     r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[(20.0, 1)], fault_thruster=[(20.5, 3), (22.0, 0)]))
     assert r["declared_fault_free"] is True          # declared and cleared later: still declared
     r = reduce_family_run(spec, d, synthetic(spec, d, n_alarms=[], fault_thruster=[]))
