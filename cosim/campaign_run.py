@@ -324,11 +324,13 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
         if np.any(sel):
             row["post_fault_pos_dev"] = _finite_or_none(float(np.max(pos_err[sel])))
             row["post_fault_yaw_dev"] = _finite_or_none(float(np.max(yaw_err[sel])))
-    # loss of control: against the set point (the mission's target), not a trajectory that might follow
+    # loss of control: against where the vehicle is meant to be. The controller's reference
+    # trajectory is planned from its own reference state, never from the vehicle, so it does not
+    # follow a vehicle that drifts off; a mission still under way at the end is not a loss.
     sx, sy, sphi = _set_points(spec, draw, result)
     last = t >= t[-1] - LOSS_WINDOW
-    lp = float(np.max(np.hypot(x[last] - sx[last], y[last] - sy[last])))
-    ly = float(np.max(np.degrees(np.abs(wrap_pi(phi[last] - sphi[last])))))
+    lp = float(np.max(pos_err[last]))
+    ly = float(np.max(yaw_err[last]))
     row["last_pos_err_max"], row["last_yaw_err_max"] = _finite_or_none(lp), _finite_or_none(ly)
     row["loss_of_control"] = not (lp <= LOSS_POSITION and ly <= LOSS_YAW_DEG)
     if not draw.waypoints and c is not None:

@@ -401,8 +401,8 @@ def test_design_conditions_run_at_every_step_and_noise_level(fmus) -> None:
 
 def test_the_reference_trajectory_is_the_reference_when_the_controller_has_one(spec) -> None:
     """With x_d, y_d, phi_d recorded the post-fault deviation is measured against them (a fault
-    during a move is not charged the distance still to go); loss of control stays against the
-    set point."""
+    during a move is not charged the distance still to go), and so is loss of control (a mission
+    still under way at the end is not lost)."""
     d = faulty_draw(spec, 12.0)
     res = synthetic(spec, d, n_alarms=[(12.1, 1)], fault_thruster=[(12.2, 2)], offset=0.3)
     sp = spec.set_point
@@ -413,4 +413,4 @@ def test_the_reference_trajectory_is_the_reference_when_the_controller_has_one(s
     assert r["reference"] == "trajectory"
     assert r["post_fault_pos_dev"] == pytest.approx(0.05, abs=1e-12)
     assert r["post_fault_yaw_dev"] == pytest.approx(0.0, abs=1e-9)
-    assert r["last_pos_err_max"] == pytest.approx(0.3, abs=1e-12) and not r["loss_of_control"]
+    assert r["last_pos_err_max"] == pytest.approx(0.05, abs=1e-12) and not r["loss_of_control"]
