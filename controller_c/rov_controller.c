@@ -79,8 +79,8 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->width[2] = 0.15;
     par->force_noise[0] = 400.0;
     par->force_noise[1] = 200.0;
-    par->rho_obs[0] = 0.15;
-    par->rho_obs[1] = 0.15;
+    par->rho_obs[0] = 1.0;
+    par->rho_obs[1] = 1.0;
     par->rho_obs[2] = 3.0;
     par->rho_alarm = 1.0;
     /* README "Estimation": at the design point these give a disturbance estimate with a 50 %
