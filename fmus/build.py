@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -37,8 +38,10 @@ from fmuspec import ModelSpec, SpecError, find_specs, load_spec  # noqa: E402
 
 log = logging.getLogger("fmus.build")
 
-BASE_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden",
-               "-include", "fmu_glibc_compat.h"]  # see fmus/common/fmu_glibc_compat.h
+# -ffp-contract=off: no fused multiply-add, which gcc emits by default on aarch64 (and on x86_64
+# with -mfma): the same C gives the same doubles on every target (cross-platform tests compare them).
+BASE_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off",
+               "-fvisibility=hidden", "-include", "fmu_glibc_compat.h"]  # see fmus/common/fmu_glibc_compat.h
 # -Bsymbolic: calls inside the library never bind to another FMU's symbols (Reference-FMUs#215);
 # --no-undefined: a missing function is a link error here, not a dlopen error at the user's.
 BASE_LDFLAGS = ["-shared", "-Wl,-Bsymbolic", "-Wl,--no-undefined"]
@@ -50,6 +53,40 @@ COMMON = HERE / "common"
 PLATFORM = "linux64"
 # Fixed timestamp for zip entries: the same inputs give the same .fmu bytes.
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+@dataclass(frozen=True)
+class Target:
+    """One platform a binary is built for (`name` is the FMI 3.0 platform tuple)."""
+
+    name: str
+    fmi2_platform: str | None      # binaries/<this>/ in an FMI 2.0 FMU; None: not an FMI 2.0 platform
+    cc: str
+    tool_prefix: str               # of nm/objdump for this target's binaries
+    suffix: str
+    cflags: tuple[str, ...]
+    ldflags: tuple[str, ...]
+    debian_package: str
+    native: bool = False
+
+
+NATIVE = Target("x86_64-linux", "linux64", "gcc", "", ".so", tuple(BASE_CFLAGS), tuple(BASE_LDFLAGS), "gcc",
+                native=True)
+# mingw-w64: FMI2_Export / FMI3_Export are __declspec(dllexport) on _WIN32, so the DLL exports the
+# API functions only; -static-libgcc leaves KERNEL32 and the C runtime as the only dependencies;
+# __USE_MINGW_ANSI_STDIO: C99 printf (%zu, %g) from the static mingw runtime, not msvcrt's.
+# --no-insert-timestamp, --disable-auto-image-base (else hashed from the output path): the same
+# inputs give the same DLL bytes (and .fmu); the DLL stays relocatable (DYNAMIC_BASE).
+WIN64 = Target("x86_64-windows", "win64", "x86_64-w64-mingw32-gcc", "x86_64-w64-mingw32-", ".dll",
+               ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off", "-D__USE_MINGW_ANSI_STDIO=1"),
+               ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
+                "-Wl,--disable-auto-image-base", "-Wl,--no-undefined"), "gcc-mingw-w64-x86-64")
+AARCH64 = Target("aarch64-linux", None, "aarch64-linux-gnu-gcc", "aarch64-linux-gnu-", ".so", tuple(BASE_CFLAGS),
+                 tuple(BASE_LDFLAGS), "gcc-aarch64-linux-gnu")
+#: Targets per FMI generation (FMI 2.0 has no standard platform name for aarch64 Linux).
+TARGETS: dict[int, tuple[Target, ...]] = {2: (NATIVE, WIN64), 3: (NATIVE, AARCH64, WIN64)}
+#: Windows DLLs a binary may import: the kernel and the C runtime, nothing the user must install.
+WINDOWS_SYSTEM_DLLS = re.compile(r"(?i)^(kernel32|msvcrt|ucrtbase|api-ms-win-crt-[a-z0-9-]+)\.dll$")
 
 
 class BuildError(RuntimeError):
@@ -105,20 +142,49 @@ def compile_command(cc: str, sources_dir: Path, c_files: list[str], out_so: Path
             "-o", str(out_so), *ldflags, "-lm"]
 
 
-def check_exports(so: Path) -> list[str]:
-    """Names of dynamic symbols the library defines that are not fmi2* (must be none)."""
-    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], check=True, capture_output=True,
-                         text=True).stdout
-    bad = []
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) >= 3 and parts[1] in "TDBRVWtdbr" and not parts[2].startswith("fmi2"):
-            bad.append(parts[2])
-    return bad
+def _run_tool(target: Target, tool: str, *args: str) -> str:
+    exe = target.tool_prefix + tool
+    if shutil.which(exe) is None:
+        raise BuildError(f"{exe} not found (Debian package binutils for {target.name}, comes with "
+                         f"{target.debian_package}; scripts/bootstrap.sh installs it)")
+    return subprocess.run([exe, *args], check=True, capture_output=True, text=True).stdout
 
 
-def glibc_versions(so: Path) -> list[str]:
-    out = subprocess.run(["objdump", "-T", str(so)], check=True, capture_output=True, text=True).stdout
+def exported_symbols(so: Path, target: Target) -> set[str]:
+    """Names of the functions and data the library exports (ELF dynamic symbols, PE export table)."""
+    if target.suffix == ".dll":
+        out = _run_tool(target, "objdump", "-p", str(so))
+        names: set[str] = set()
+        in_table = False
+        for line in out.splitlines():
+            if "[Ordinal/Name Pointer] Table" in line:
+                in_table = True
+            elif in_table:
+                m = re.match(r"\s*\[\s*\d+\]\s+(\S+)", line)
+                if m is None:
+                    in_table = False
+                else:
+                    names.add(m.group(1))
+        return names
+    out = _run_tool(target, "nm", "-D", "--defined-only", str(so))
+    return {parts[2] for parts in (line.split() for line in out.splitlines())
+            if len(parts) >= 3 and parts[1] in "TDBRVWtdbr"}
+
+
+def check_exports(so: Path, target: Target = NATIVE, prefix: str = "fmi2") -> list[str]:
+    """Names of exported symbols that are not <prefix>* (must be none)."""
+    return sorted(n for n in exported_symbols(so, target) if not n.startswith(prefix))
+
+
+def dependencies(so: Path, target: Target) -> list[str]:
+    """The shared libraries (DT_NEEDED) or DLLs (import table) the binary needs."""
+    if target.suffix == ".dll":
+        return re.findall(r"DLL Name:\s*(\S+)", _run_tool(target, "objdump", "-p", str(so)))
+    return re.findall(r"NEEDED\s+(\S+)", _run_tool(target, "objdump", "-p", str(so)))
+
+
+def glibc_versions(so: Path, target: Target = NATIVE) -> list[str]:
+    out = _run_tool(target, "objdump", "-T", str(so))
     vers = sorted(set(re.findall(r"GLIBC_([0-9.]+)", out)), key=lambda s: tuple(int(x) for x in s.split(".")))
     return vers
 
@@ -134,47 +200,79 @@ def pack(fmu: Path, entries: dict[str, bytes]) -> None:
     os.replace(tmp, fmu)  # readers never see a half-written FMU
 
 
-def build_model(spec: ModelSpec, out: Path, cc: str, cflags: list[str], ldflags: list[str], force: bool) -> Path:
+def binary_path(target: Target, mid: str, generation: int) -> str:
+    """Path of the binary inside the FMU (FMI 2.0 section 2.1, FMI 3.0 section 2.5.1.1)."""
+    plat = target.fmi2_platform if generation == 2 else target.name
+    return f"binaries/{plat}/{mid}{target.suffix}"
+
+
+def _check_binary(mid: str, so: Path, target: Target, generation: int) -> None:
+    bad = check_exports(so, target, f"fmi{generation}")
+    if bad:
+        raise BuildError(f"{mid}: {so.name} ({target.name}) exports non-fmi{generation} symbols: {', '.join(bad)}")
+    deps = dependencies(so, target)
+    if target.suffix == ".dll":
+        foreign = [d for d in deps if not WINDOWS_SYSTEM_DLLS.match(d)]
+        if foreign:
+            raise BuildError(f"{mid}: {so.name} ({target.name}) needs DLLs beyond the Windows system ones: {foreign}")
+        log.info("%s: %s needs %s", mid, target.name, ", ".join(deps))
+    else:
+        log.info("%s: %s needs %s; GLIBC symbol versions %s", mid, target.name, ", ".join(deps),
+                 ", ".join(glibc_versions(so, target)) or "none")
+
+
+def build_model(spec: ModelSpec, out: Path, cc: str, cflags: list[str], ldflags: list[str], force: bool,
+                targets: tuple[Target, ...] = (NATIVE,)) -> Path:
+    """<out>/<Model>.fmu with one binary per target; cc/cflags/ldflags are the native target's."""
     mid = spec.model_identifier
+    generation = 2
     stage = out / ".stage" / mid
     src_dir = stage / "sources"
     files, c_files = stage_sources(spec, stage)
     md_xml = fmugen.model_description(spec, c_files)
     doc = fmugen.documentation(spec)
-    so = stage / "binaries" / PLATFORM / f"{mid}.so"
-    cmd = compile_command(cc, src_dir, c_files, so, cflags, ldflags)
-    cc_version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
-
+    builds: list[tuple[Target, Path, list[str]]] = []
     digest = hashlib.sha256()
+    for target in targets:
+        if target.native:
+            target = replace(target, cc=cc, cflags=tuple(cflags), ldflags=tuple(ldflags))
+        elif shutil.which(target.cc) is None:
+            raise BuildError(f"{mid}: no {target.cc} for the {target.name} binary (Debian package "
+                             f"{target.debian_package}; scripts/bootstrap.sh installs it)")
+        so = stage / binary_path(target, mid, generation)
+        cmd = compile_command(target.cc, src_dir, c_files, so, list(target.cflags), list(target.ldflags))
+        cc_version = subprocess.run([target.cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+        digest.update(shlex.join(cmd).encode() + "".join(cc_version).encode())
+        builds.append((target, so, cmd))
+
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
     digest.update(md_xml.encode() + doc.encode())
-    digest.update(shlex.join(cmd).encode() + "".join(cc_version).encode())
     stamp = stage / "stamp"
     fmu = out / f"{mid}.fmu"
-    if not force and fmu.exists() and so.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
+    if not force and fmu.exists() and all(so.exists() for _, so, _ in builds) and stamp.exists() \
+            and stamp.read_text() == digest.hexdigest():
         log.info("%s: up to date (%s)", mid, fmu)
         return fmu
 
     if src_dir.exists():
         shutil.rmtree(src_dir)  # nothing stale may ship
+    if (stage / "binaries").exists():
+        shutil.rmtree(stage / "binaries")  # nor a binary of a target no longer built
     for name, text in files.items():
         fmugen.write_if_changed(src_dir / name, text)
-    so.parent.mkdir(parents=True, exist_ok=True)
-    log.info("%s: %s", mid, shlex.join(cmd))
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise BuildError(f"{mid}: compilation failed:\n{res.stderr}")
-    bad = check_exports(so)
-    if bad:
-        raise BuildError(f"{mid}: {so.name} exports non-fmi2 symbols: {', '.join(bad)}")
-    log.info("%s: GLIBC symbol versions needed: %s", mid, ", ".join(glibc_versions(so)) or "none")
-
     entries: dict[str, bytes] = {
         "modelDescription.xml": md_xml.encode("utf-8"),
-        f"binaries/{PLATFORM}/{mid}.so": so.read_bytes(),
         "documentation/index.html": doc.encode("utf-8"),
     }
+    for target, so, cmd in builds:
+        so.parent.mkdir(parents=True, exist_ok=True)
+        log.info("%s: %s", mid, shlex.join(cmd))
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise BuildError(f"{mid}: compilation for {target.name} failed:\n{res.stderr}")
+        _check_binary(mid, so, target, generation)
+        entries[binary_path(target, mid, generation)] = so.read_bytes()
     for name, text in files.items():
         entries[f"sources/{name}"] = text.encode("utf-8")
     out.mkdir(parents=True, exist_ok=True)
@@ -211,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cflags", default="", help="extra compiler flags, appended")
     ap.add_argument("--sanitize", action="store_true", help="ASan+UBSan build (default out: build/sanitize)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    ap.add_argument("--native-only", action="store_true",
+                    help="only the x86_64-linux binary (default: every platform; --sanitize implies it)")
     ap.add_argument("--interface-md", type=Path, default=None, metavar="FILE",
                     help="also write the models' interface tables (Markdown) to FILE")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -223,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     ldflags = BASE_LDFLAGS + (SANITIZE_LDFLAGS if args.sanitize else [])
     if args.sanitize:  # the sanitizer runtime is a shared library the importer must preload
         ldflags = [f for f in ldflags if f != "-Wl,--no-undefined"]
+    native_only = args.native_only or args.sanitize
+    targets = (NATIVE,) if native_only else TARGETS[2]
     specs = find_specs(HERE)
     wanted = set(args.models.split(",")) if args.models else None
     try:
@@ -244,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 spec = load_spec(path)
                 loaded.append(spec)
-                build_model(spec, out, args.cc, cflags, ldflags, args.force)
+                build_model(spec, out, args.cc, cflags, ldflags, args.force, targets)
             except (SpecError, BuildError) as e:
                 log.error("build of %s failed: %s", path.parent.name, e)
                 failed.append(path.parent.name)

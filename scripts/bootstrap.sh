@@ -12,6 +12,12 @@ command -v cmake >/dev/null || need_deb+=(cmake)          # fmpy compiles source
 command -v clang >/dev/null || need_deb+=(clang)
 ldconfig -p 2>/dev/null | grep -q 'libtbb.so.12' || need_deb+=(libtbb12)     # ecospy's runtime
 dpkg -s libclang-rt-14-dev >/dev/null 2>&1 || need_deb+=(libclang-rt-14-dev) # libFuzzer/ASan runtime
+# cross toolchains and emulators of the Windows and ARM binaries (fmus/build.py, tests/test_cross_platform*.py)
+command -v x86_64-w64-mingw32-gcc >/dev/null || need_deb+=(gcc-mingw-w64-x86-64)
+command -v wine >/dev/null || need_deb+=(wine64 wine)
+command -v aarch64-linux-gnu-gcc >/dev/null || need_deb+=(gcc-aarch64-linux-gnu)
+[ -e /usr/aarch64-linux-gnu/include/stdio.h ] || need_deb+=(libc6-dev-arm64-cross)
+command -v qemu-aarch64-static >/dev/null || need_deb+=(qemu-user-static)
 python3 -c 'import ensurepip' 2>/dev/null || need_deb+=(python3-venv)
 if [ ${#need_deb[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then

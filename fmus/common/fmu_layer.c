@@ -113,11 +113,7 @@ static void emit(const fmi2CallbackFunctions *cb, fmi2ComponentEnvironment env, 
     cb->logger(env, name != NULL ? name : "", status, log_category[category], esc);
 }
 
-static void log_msg(const fmu_instance *c, fmi2Status status, int category, const char *fmt, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 4, 5)))
-#endif
-    ;
+static void log_msg(const fmu_instance *c, fmi2Status status, int category, const char *fmt, ...) FMU_PRINTF_FORMAT(4, 5);
 static void log_msg(const fmu_instance *c, fmi2Status status, int category, const char *fmt, ...) {
     va_list ap;
     va_start(ap, fmt);
@@ -126,11 +122,7 @@ static void log_msg(const fmu_instance *c, fmi2Status status, int category, cons
 }
 
 /* Before an instance exists (fmi2Instantiate failures). */
-static void log_pre(const fmi2CallbackFunctions *cb, const char *name, const char *fmt, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 3, 4)))
-#endif
-    ;
+static void log_pre(const fmi2CallbackFunctions *cb, const char *name, const char *fmt, ...) FMU_PRINTF_FORMAT(3, 4);
 static void log_pre(const fmi2CallbackFunctions *cb, const char *name, const char *fmt, ...) {
     va_list ap;
     va_start(ap, fmt);

@@ -73,18 +73,20 @@ typedef struct {
 /* The instance, as the model sees it: only for logging and for the resource directory. */
 typedef struct fmu_instance fmu_ctx;
 
+/* printf-format checking; mingw-w64 builds use its C99 printf (__USE_MINGW_ANSI_STDIO), whose
+ * format language is gnu_printf, not the "printf" (= msvcrt) one gcc assumes on Windows. */
+#if defined(__MINGW32__)
+#define FMU_PRINTF_FORMAT(f, a) __attribute__((format(gnu_printf, f, a)))
+#elif defined(__GNUC__)
+#define FMU_PRINTF_FORMAT(f, a) __attribute__((format(printf, f, a)))
+#else
+#define FMU_PRINTF_FORMAT(f, a)
+#endif
+
 /* Message under category logEvents (shown only when debug logging enables it). */
-void fmu_log_event(fmu_ctx *ctx, const char *fmt, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+void fmu_log_event(fmu_ctx *ctx, const char *fmt, ...) FMU_PRINTF_FORMAT(2, 3);
 /* Message under logStatusWarning. */
-void fmu_log_warning(fmu_ctx *ctx, const char *fmt, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+void fmu_log_warning(fmu_ctx *ctx, const char *fmt, ...) FMU_PRINTF_FORMAT(2, 3);
 /* Local path of the FMU's resources/ folder (decoded from the resource URI), or NULL if the
  * importer gave none.  Read-only: the folder may be shared between instances and processes. */
 const char *fmu_resource_dir(const fmu_ctx *ctx);
