@@ -48,7 +48,10 @@ BASE_LDFLAGS = ["-shared", "-Wl,-Bsymbolic", "-Wl,--no-undefined"]
 SANITIZE_CFLAGS = ["-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
                    "-fno-sanitize-recover=undefined"]
 SANITIZE_LDFLAGS = ["-fsanitize=address,undefined"]
-FMI_HEADERS = ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"]
+FMI_HEADERS: dict[int, list[str]] = {2: ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"],
+                                     3: ["fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"]}
+#: The layer binding fmu_core.c to one FMI generation; every other file of common/ goes into both.
+LAYER_C = {2: "fmu_layer.c", 3: "fmu3_layer.c"}
 COMMON = HERE / "common"
 PLATFORM = "linux64"
 # Fixed timestamp for zip entries: the same inputs give the same .fmu bytes.
@@ -93,16 +96,21 @@ class BuildError(RuntimeError):
     """A model could not be built; the message says which step failed and why."""
 
 
-def fmi_header_dir() -> Path:
+def fmi_header_dir(generation: int = 2) -> Path:
     import fmpy
     d = Path(fmpy.__file__).parent / "c-code"
-    missing = [h for h in FMI_HEADERS if not (d / h).exists()]
+    missing = [h for h in FMI_HEADERS[generation] if not (d / h).exists()]
     if missing:
-        raise BuildError(f"fmpy at {d} lacks the FMI 2.0 headers {missing}")
+        raise BuildError(f"fmpy at {d} lacks the FMI {generation}.0 headers {missing}")
     return d
 
 
-def stage_sources(spec: ModelSpec, stage: Path) -> tuple[dict[str, str], list[str]]:
+def common_files(generation: int) -> list[Path]:
+    other = {LAYER_C[g] for g in LAYER_C if g != generation}
+    return [p for p in sorted(COMMON.glob("*.[ch]")) if p.name not in other]
+
+
+def stage_sources(spec: ModelSpec, stage: Path, generation: int = 2) -> tuple[dict[str, str], list[str]]:
     """Collect sources/ as {name: text}; return it and the .c files in compile order."""
     files: dict[str, str] = {}
 
@@ -115,7 +123,7 @@ def stage_sources(spec: ModelSpec, stage: Path) -> tuple[dict[str, str], list[st
     add("fmu_config.h", fmugen.c_config_h(spec), "generated")
     add(f"{mid}_vars.h", fmugen.c_vars_h(spec), "generated")
     add(f"{mid}_vars.c", fmugen.c_vars_c(spec), "generated")
-    for p in sorted(COMMON.glob("*.[ch]")):
+    for p in common_files(generation):
         add(p.name, p.read_text(encoding="utf-8"), str(p))
     glue = spec.dir / spec.glue
     if not glue.exists():
@@ -128,10 +136,10 @@ def stage_sources(spec: ModelSpec, stage: Path) -> tuple[dict[str, str], list[st
         if not p.exists():
             raise BuildError(f"{mid}: {rel} (listed in {spec.path.name}) does not exist")
         add(p.name, p.read_text(encoding="utf-8"), str(p))
-    hdr = fmi_header_dir()
-    for h in FMI_HEADERS:
+    hdr = fmi_header_dir(generation)
+    for h in FMI_HEADERS[generation]:
         add(h, (hdr / h).read_text(encoding="utf-8"), str(hdr / h))
-    c_files = [glue.name, f"{mid}_vars.c"] + [p.name for p in sorted(COMMON.glob("*.c"))] + \
+    c_files = [glue.name, f"{mid}_vars.c"] + [p.name for p in common_files(generation) if p.suffix == ".c"] + \
               [Path(rel).name for rel in spec.sources if rel.endswith(".c")]
     return files, c_files
 

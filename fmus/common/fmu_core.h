@@ -1,0 +1,146 @@
+/*
+ * What the FMI 2.0 layer (fmu_layer.c) and the FMI 3.0 layer (fmu3_layer.c) share, without a type
+ * of either standard: the instance block, the state machine bits and the allowed-states check,
+ * logging, the variable table, parameter checks and model building, the set permissions, stepping,
+ * the Model Exchange bookkeeping and the FMU state (snapshot) format.  Internal to the layers: the
+ * models only see fmu_layer.h.
+ *
+ * Statuses use the numbering both standards share (OK 0, Warning 1, Discard 2, Error 3, Fatal 4);
+ * interface types that of FMI 2.0 (fmi2ModelExchange 0, fmi2CoSimulation 1), which the FMI 3.0
+ * layer maps onto, so an FMI 2.0 state snapshot is byte for byte what it was before the split.
+ */
+#ifndef FMU_CORE_H
+#define FMU_CORE_H
+
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "fmu_layer.h"
+
+enum { FMU_OK = 0, FMU_WARNING = 1, FMU_DISCARD = 2, FMU_ERROR = 3, FMU_FATAL = 4 };
+enum { FMU_IF_ME = 0, FMU_IF_CS = 1 };
+
+/* States of the FMI state machines (FMI 2.0 sections 3.2.3 / 4.2.4, FMI 3.0 section 3.2). */
+enum {
+    ST_INSTANTIATED = 1 << 0,
+    ST_INIT_MODE = 1 << 1,
+    ST_EVENT_MODE = 1 << 2,     /* ME */
+    ST_CONT_MODE = 1 << 3,      /* ME */
+    ST_STEP_COMPLETE = 1 << 4,  /* CS: FMI 2.0 StepComplete, FMI 3.0 StepMode */
+    ST_STEP_FAILED = 1 << 5,    /* FMI 2.0 CS (never entered: we answer fmi2Error instead of fmi2Discard) */
+    ST_TERMINATED = 1 << 6,
+    ST_ERROR = 1 << 7
+};
+
+#define M_ANY (ST_INSTANTIATED | ST_INIT_MODE | ST_EVENT_MODE | ST_CONT_MODE | ST_STEP_COMPLETE | \
+               ST_STEP_FAILED | ST_TERMINATED | ST_ERROR)
+#define M_GET (ST_INIT_MODE | ST_EVENT_MODE | ST_CONT_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED | \
+               ST_TERMINATED | ST_ERROR)
+#define M_SET_REAL (ST_INSTANTIATED | ST_INIT_MODE | ST_EVENT_MODE | ST_CONT_MODE | ST_STEP_COMPLETE)
+#define M_SET_OTHER (ST_INSTANTIATED | ST_INIT_MODE | ST_EVENT_MODE | ST_STEP_COMPLETE)
+#define M_TERMINATE (ST_EVENT_MODE | ST_CONT_MODE | ST_STEP_COMPLETE | ST_STEP_FAILED)
+#define M_ME_STATES (ST_INIT_MODE | ST_EVENT_MODE | ST_CONT_MODE | ST_TERMINATED | ST_ERROR)
+#define M_DERIVATIVES (ST_EVENT_MODE | ST_CONT_MODE | ST_TERMINATED | ST_ERROR)
+#define M_NOMINALS (ST_INSTANTIATED | ST_EVENT_MODE | ST_CONT_MODE | ST_TERMINATED | ST_ERROR)
+#define M_FMUSTATE (M_ANY)
+
+/* Log categories, declared in every modelDescription.xml in this order (fmus/fmugen.py). */
+enum { LOG_EVENTS = 0, LOG_WARNING, LOG_ERROR, LOG_FATAL, LOG_ALL, LOG_N };
+extern const char *const fmu_log_category[LOG_N];
+#define LOG_MASK_ALL ((1u << LOG_N) - 1u)
+
+#define FMU_MSG_LEN 512
+
+typedef struct fmu_instance fmu_instance;
+/* The layer's bridge to the importer's logger: msg is the formatted message, not yet escaped. */
+typedef void (*fmu_emit_fn)(const fmu_instance *c, int status, const char *category, const char *msg);
+/* Element type of a value array in the importer's API (fmi2Boolean is an int, fmi3Boolean a bool). */
+typedef enum { EL_DOUBLE, EL_INT, EL_BOOL } fmu_elem;
+
+struct fmu_instance {
+    uint32_t magic;
+    int generation;                 /* 2 or 3: names states and types in messages, snapshot magic */
+    const fmu_model *model;
+    void *env;                      /* componentEnvironment / instanceEnvironment */
+    void (*logger)(void);           /* the importer's logger; only the layer's emit calls it */
+    fmu_emit_fn emit;
+    void *(*alloc)(size_t, size_t); /* calloc semantics */
+    void (*dealloc)(void *);
+    char *name;
+    char *resource_dir;
+    int type;                       /* FMU_IF_ME / FMU_IF_CS */
+    int state;
+    unsigned log_mask;
+    double time, start_time, stop_time, tolerance;
+    int stop_defined, tol_defined;
+    int initialized; /* model block built from the parameters */
+    int dirty;       /* inputs/time/states changed since outputs were computed */
+    void *vars;
+    void *vars_backup;
+    void *mdata;
+};
+
+/* Logging */
+void fmu_vlog(const fmu_instance *c, int status, int category, const char *fmt, va_list ap);
+void fmu_logf(const fmu_instance *c, int status, int category, const char *fmt, ...) FMU_PRINTF_FORMAT(4, 5);
+#define LOG_ERR(c, ...) fmu_logf((c), FMU_ERROR, LOG_ERROR, __VA_ARGS__)
+const char *fmu_state_name(const fmu_instance *c, int state);
+
+/* Instances */
+fmu_instance *fmu_as_instance(void *comp, const fmu_model *model);
+/* The allowed-states mask and (need_type >= 0) the interface type; 0 (logged) if refused. */
+int fmu_enter(fmu_instance *c, int mask, const char *fn, int need_type);
+/* A new instance in state Instantiated, or NULL (out of memory). */
+fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc)(size_t, size_t),
+                               void (*dealloc)(void *), const char *name, int type, int logging_on, void *env,
+                               void (*logger)(void), fmu_emit_fn emit);
+void fmu_free_instance(fmu_instance *c);
+void fmu_reset_instance(fmu_instance *c);
+void *fmu_alloc(const fmu_instance *c, size_t n);
+void fmu_free(const fmu_instance *c, void *p);
+/* fmuResourceLocation URI (FMI 2.0) -> local path, or NULL with the reason in *why (NULL if none given). */
+char *fmu_resource_path(void *(*alloc)(size_t, size_t), void (*dealloc)(void *), const char *uri, const char **why);
+int fmu_set_debug_logging(fmu_instance *c, const char *fn, int logging_on, size_t n, const char *const categories[]);
+
+/* Variables */
+const fmu_var_info *fmu_find_var(const fmu_model_desc *d, unsigned int vr);
+const char *fmu_type_name(const fmu_instance *c, int type);
+/* The variable vr of the given type (-1: none of ours, e.g. String), or NULL, logged. */
+const fmu_var_info *fmu_typed_var(const fmu_instance *c, const char *fn, int type, unsigned int vr);
+/* 0 if the values may be read (outputs made current), -1 logged. */
+int fmu_get_prologue(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *value);
+void fmu_get_values(const fmu_instance *c, const unsigned int vr[], size_t nvr, void *value, fmu_elem el);
+/* Everything validated before anything changes: 0, or -1 logged with nothing changed. */
+int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
+                   fmu_elem el);
+
+/* Lifecycle */
+int fmu_setup(fmu_instance *c, const char *fn, int tol_defined, double tol, double start, int stop_defined, double stop);
+int fmu_exit_init(fmu_instance *c, const char *fn);
+int fmu_refresh(fmu_instance *c, const char *fn);
+int fmu_outputs_finite(fmu_instance *c, const char *fn);
+/* Co-Simulation step from tc (checked against the FMU time) by h; 0 or -1 logged. */
+int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h);
+
+/* Model Exchange */
+/* 1 if arr may be used, 0 if n = 0 (nothing to do), -1 (logged) if n is not the model's count or arr NULL. */
+int fmu_me_array(const fmu_instance *c, const char *fn, const char *arr_name, const void *arr, const char *n_name,
+                 size_t n, size_t expected, const char *noun);
+/* Event iteration at the current time: 0 (*has_next, *t_next set) or -1 logged (state Error). */
+int fmu_event_update(fmu_instance *c, const char *fn, int *has_next, double *t_next);
+int fmu_set_time(fmu_instance *c, const char *fn, double t);
+int fmu_set_states(fmu_instance *c, const char *fn, const double x[], size_t nx);
+int fmu_get_derivatives(fmu_instance *c, const char *fn, double dx[], size_t nx);
+int fmu_get_states(fmu_instance *c, const char *fn, double x[], size_t nx);
+int fmu_get_nominals(fmu_instance *c, const char *fn, double x[], size_t nx);
+
+/* FMU state: one contiguous pointer-free block, so serialisation is a copy */
+size_t fmu_snap_size(const fmu_instance *c);
+/* Get into *blk (NULL: allocate one; else validated first and overwritten): 0 or -1 logged. */
+int fmu_snap_get(fmu_instance *c, const char *fn, void **blk);
+int fmu_snap_set(fmu_instance *c, const char *fn, const void *blk);
+/* A state to be used, from `what` (e.g. "the state", "the bytes"): 1 if valid, 0 logged. */
+int fmu_snap_valid_arg(const fmu_instance *c, const char *fn, const char *what, const void *blk, size_t size);
+
+#endif
