@@ -229,16 +229,24 @@ def _check_binary(mid: str, so: Path, target: Target, generation: int) -> None:
                  ", ".join(glibc_versions(so, target)) or "none")
 
 
+def fmu_file(out: Path, mid: str, generation: int) -> Path:
+    """<out>/<Model>.fmu (FMI 2.0) or <out>/fmi3/<Model>.fmu: same file name, the generation's folder."""
+    return out / f"{mid}.fmu" if generation == 2 else out / "fmi3" / f"{mid}.fmu"
+
+
 def build_model(spec: ModelSpec, out: Path, cc: str, cflags: list[str], ldflags: list[str], force: bool,
-                targets: tuple[Target, ...] = (NATIVE,)) -> Path:
-    """<out>/<Model>.fmu with one binary per target; cc/cflags/ldflags are the native target's."""
+                targets: tuple[Target, ...] = (NATIVE,), generation: int = 2) -> Path:
+    """The FMU of one FMI generation with one binary per target; cc/cflags/ldflags are the native target's."""
     mid = spec.model_identifier
-    generation = 2
-    stage = out / ".stage" / mid
+    stage = out / ".stage" / mid if generation == 2 else out / ".stage" / "fmi3" / mid
     src_dir = stage / "sources"
-    files, c_files = stage_sources(spec, stage)
-    md_xml = fmugen.model_description(spec, c_files)
-    doc = fmugen.documentation(spec)
+    files, c_files = stage_sources(spec, stage, generation)
+    if generation == 2:
+        md_xml = fmugen.model_description(spec, c_files)
+    else:
+        md_xml = fmugen.model_description_fmi3(spec)
+        files["buildDescription.xml"] = fmugen.build_description(spec, c_files)
+    doc = fmugen.documentation(spec, generation)
     builds: list[tuple[Target, Path, list[str]]] = []
     digest = hashlib.sha256()
     for target in targets:
@@ -257,7 +265,7 @@ def build_model(spec: ModelSpec, out: Path, cc: str, cflags: list[str], ldflags:
         digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
     digest.update(md_xml.encode() + doc.encode())
     stamp = stage / "stamp"
-    fmu = out / f"{mid}.fmu"
+    fmu = fmu_file(out, mid, generation)
     if not force and fmu.exists() and all(so.exists() for _, so, _ in builds) and stamp.exists() \
             and stamp.read_text() == digest.hexdigest():
         log.info("%s: up to date (%s)", mid, fmu)
@@ -283,7 +291,7 @@ def build_model(spec: ModelSpec, out: Path, cc: str, cflags: list[str], ldflags:
         entries[binary_path(target, mid, generation)] = so.read_bytes()
     for name, text in files.items():
         entries[f"sources/{name}"] = text.encode("utf-8")
-    out.mkdir(parents=True, exist_ok=True)
+    fmu.parent.mkdir(parents=True, exist_ok=True)
     pack(fmu, entries)
     fmugen.write_if_changed(stage / "modelDescription.xml", md_xml)
     stamp.write_text(digest.hexdigest())
@@ -317,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cflags", default="", help="extra compiler flags, appended")
     ap.add_argument("--sanitize", action="store_true", help="ASan+UBSan build (default out: build/sanitize)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    ap.add_argument("--fmi", default="2,3", help="FMI generations to build, comma-separated (default: 2,3)")
     ap.add_argument("--native-only", action="store_true",
                     help="only the x86_64-linux binary (default: every platform; --sanitize implies it)")
     ap.add_argument("--interface-md", type=Path, default=None, metavar="FILE",
@@ -332,7 +341,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.sanitize:  # the sanitizer runtime is a shared library the importer must preload
         ldflags = [f for f in ldflags if f != "-Wl,--no-undefined"]
     native_only = args.native_only or args.sanitize
-    targets = (NATIVE,) if native_only else TARGETS[2]
+    try:
+        generations = sorted({int(g) for g in args.fmi.split(",")})
+        if not generations or any(g not in TARGETS for g in generations):
+            raise ValueError(args.fmi)
+    except ValueError:
+        log.error("build failed: --fmi takes 2, 3 or 2,3, not %r", args.fmi)
+        return 1
     specs = find_specs(HERE)
     wanted = set(args.models.split(",")) if args.models else None
     try:
@@ -354,7 +369,9 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 spec = load_spec(path)
                 loaded.append(spec)
-                build_model(spec, out, args.cc, cflags, ldflags, args.force, targets)
+                for g in generations:
+                    targets = (NATIVE,) if native_only else TARGETS[g]
+                    build_model(spec, out, args.cc, cflags, ldflags, args.force, targets, g)
             except (SpecError, BuildError) as e:
                 log.error("build of %s failed: %s", path.parent.name, e)
                 failed.append(path.parent.name)

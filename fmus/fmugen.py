@@ -191,6 +191,133 @@ def model_description(spec: ModelSpec, source_files: list[str]) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+#: FMI 3.0 names of the spec's types (Integer variables are 32-bit in the C table).
+FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def time_vr(spec: ModelSpec) -> int:
+    """Value reference of FMI 3.0's independent variable `time`: 0 unless a spec variable has it."""
+    used = {v.vr for v in spec.variables}
+    return 0 if 0 not in used else max(used) + 1
+
+
+def model_description_fmi3(spec: ModelSpec) -> str:
+    """FMI 3.0 modelDescription.xml from the same spec (and GUID, as instantiationToken)."""
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0",
+        "modelName": spec.model_name,
+        "instantiationToken": spec.guid(),
+        "description": spec.description,
+        "author": spec.author,
+        "version": spec.version,
+        "copyright": spec.copyright,
+        "license": spec.license,
+        "generationTool": "rov-ftc-fmu fmus/build.py",
+        "variableNamingConvention": "flat",
+    })
+
+    def interface(tag: str, section: dict, own: dict[str, str]) -> None:
+        ET.SubElement(root, tag, {
+            "modelIdentifier": spec.model_identifier,
+            "needsExecutionTool": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canGetAndSetFMUState": _fmt(bool(section.get("canGetAndSetFMUstate", True))),
+            "canSerializeFMUState": _fmt(bool(section.get("canSerializeFMUstate", True))),
+            "providesDirectionalDerivatives": "false",
+            "providesAdjointDerivatives": "false",
+            "providesPerElementDependencies": "false",
+            **own,
+        })
+
+    if spec.model_exchange is not None:
+        interface("ModelExchange", spec.model_exchange, {"needsCompletedIntegratorStep": "false",
+                                                         "providesEvaluateDiscreteStates": "false"})
+    if spec.cosimulation is not None:
+        cs = spec.cosimulation
+        # no event mode: a fault is latched inside fmi3DoStep (the layer refuses eventModeUsed)
+        interface("CoSimulation", cs, {
+            "canHandleVariableCommunicationStepSize": _fmt(bool(cs.get("canHandleVariableCommunicationStepSize", True))),
+            "maxOutputDerivativeOrder": "0",
+            "providesIntermediateUpdate": "false",
+            "mightReturnEarlyFromDoStep": "false",
+            "canReturnEarlyAfterIntermediateUpdate": "false",
+            "hasEventMode": "false",
+            "providesEvaluateDiscreteStates": "false",
+        })
+
+    units = sorted(set(_units(spec)) | {"s"})  # "s": the unit of time
+    if units:
+        ud = ET.SubElement(root, "UnitDefinitions")
+        for u in units:
+            ue = ET.SubElement(ud, "Unit", {"name": u})
+            base = BASE_UNITS.get(u)
+            if base is not None:
+                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
+
+    lc = ET.SubElement(root, "LogCategories")
+    for name, desc in LOG_CATEGORIES:
+        ET.SubElement(lc, "Category", {"name": name, "description": desc.replace("fmi2", "fmi3")})
+
+    de = spec.default_experiment
+    ET.SubElement(root, "DefaultExperiment", {k: _fmt(de[k]) for k in
+                                              ("startTime", "stopTime", "tolerance", "stepSize") if k in de})
+
+    mv = ET.SubElement(root, "ModelVariables")
+    # FMI 3.0 wants the independent variable declared; the layer answers fmi3GetFloat64 for it
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(time_vr(spec)),
+                                  "description": "Simulation time", "causality": "independent",
+                                  "variability": "continuous", "unit": "s"})
+    for v in spec.variables:
+        attrs = {"name": v.name, "valueReference": str(v.vr)}
+        if v.description:
+            attrs["description"] = v.description
+        attrs["causality"] = v.causality
+        attrs["variability"] = v.variability
+        if v.initial is not None:
+            attrs["initial"] = v.initial
+        if v.start is not None:
+            attrs["start"] = _fmt(v.start)
+        if v.unit and v.type == "Real":
+            attrs["unit"] = v.unit
+        if v.min is not None:
+            attrs["min"] = _fmt(v.min)
+        if v.max is not None:
+            attrs["max"] = _fmt(v.max)
+        if v.derivative_of is not None:
+            attrs["derivative"] = str(spec.var(v.derivative_of).vr)  # FMI 3.0: a value reference
+        ET.SubElement(mv, FMI3_TYPE[v.type], attrs)
+
+    ms = ET.SubElement(root, "ModelStructure")
+
+    def unknown(tag: str, v: Variable, names: list[str]) -> None:
+        ET.SubElement(ms, tag, {"valueReference": str(v.vr),
+                                "dependencies": " ".join(str(spec.var(n).vr) for n in sorted(
+                                    names, key=lambda n: spec.var(n).vr))})
+
+    for v in spec.variables:
+        if v.causality == "output":
+            unknown("Output", v, v.depends or [])
+    for st in spec.states:
+        d = spec.var(f"der({st})")
+        unknown("ContinuousStateDerivative", d, d.depends or [])
+    for v in _initial_unknowns(spec):
+        unknown("InitialUnknown", v, _initial_deps(spec, v))
+
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def build_description(spec: ModelSpec, source_files: list[str]) -> str:
+    """FMI 3.0 sources/buildDescription.xml: the .c files of sources/, compiled together as C99."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    bc = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": spec.model_identifier})
+    fs = ET.SubElement(bc, "SourceFileSet", {"language": "C99"})
+    for name in source_files:
+        ET.SubElement(fs, "SourceFile", {"name": name})
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
 def _initial_unknowns(spec: ModelSpec) -> list[Variable]:
     """FMI 2.0 section 2.2.8: outputs with initial approx/calculated, calculated parameters, and the
     states and derivatives with initial approx/calculated; in ModelVariables order."""
@@ -230,6 +357,8 @@ def c_config_h(spec: ModelSpec) -> str:
             f"#define FMU_MODEL_IDENTIFIER \"{mid}\"\n"
             f"/* the glue defines this fmu_model; prefixed so two FMUs never share a symbol */\n"
             f"#define FMU_MODEL_SYMBOL {mid}_fmu_model\n"
+            f"/* FMI 3.0: value reference of the independent variable time (not in the variable table) */\n"
+            f"#define FMU_TIME_VR {time_vr(spec)}u\n"
             "#endif\n")
 
 
@@ -307,7 +436,21 @@ def c_vars_c(spec: ModelSpec) -> str:
 # documentation/index.html
 # -------------------------------------------------------------------------------------------------
 
-def documentation(spec: ModelSpec) -> str:
+#: FMI 2.0 function names in the generated documentation and their FMI 3.0 counterparts.
+_DOC_FMI3 = {"fmi2DoStep": "fmi3DoStep", "fmi2SetupExperiment": "fmi3EnterInitializationMode",
+             "fmi2ExitInitializationMode": "fmi3ExitInitializationMode", "fmi2Reset": "fmi3Reset",
+             "fmi2GetFMUstate": "fmi3GetFMUState", "fmi2SetFMUstate": "fmi3SetFMUState", "fmi2Error": "fmi3Error"}
+
+
+def documentation(spec: ModelSpec, generation: int = 2) -> str:
+    text = _documentation(spec, generation)
+    if generation == 3:
+        for old, new in _DOC_FMI3.items():
+            text = text.replace(old, new)
+    return text
+
+
+def _documentation(spec: ModelSpec, generation: int) -> str:
     e = html.escape
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
@@ -317,10 +460,10 @@ def documentation(spec: ModelSpec) -> str:
         "th{background:#eee}code{background:#f4f4f4}</style></head><body>",
         f"<h1>{e(spec.model_name)}</h1>",
         f"<p>{e(spec.description)}</p>",
-        "<p>FMI 2.0, " + ", ".join(
+        f"<p>FMI {generation}.0, " + ", ".join(
             k for k, on in (("Co-Simulation", spec.cosimulation is not None),
                             ("Model Exchange", spec.model_exchange is not None)) if on) +
-        f". GUID <code>{e(spec.guid())}</code>, version {e(spec.version)}, license {e(spec.license)}.</p>",
+        f". {'instantiationToken' if generation == 3 else 'GUID'} <code>{e(spec.guid())}</code>, version {e(spec.version)}, license {e(spec.license)}.</p>",
     ]
     de = spec.default_experiment
     parts.append("<p>Default experiment: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in de.items()) + ".</p>")

@@ -23,12 +23,15 @@ sys.path.insert(0, str(ROOT / "fmus"))
 import build as fmubuild  # noqa: E402  (fmus/build.py: the export and dependency readers)
 
 MODELS = ("ROVPlant", "ROVController")
-#: Relative to each signal's peak.  Measured: 1.9e-12 (wine's C runtime sin/cos/atan2 differ from
-#: glibc's in the last bit; the controller's disturbance estimate d_hat2 integrates that).
+#: Relative to each signal's peak.  Measured: 1.9e-12 under wine, 1.2e-12 under qemu-aarch64, both
+#: in the controller's disturbance estimate d_hat2 (it integrates last-bit differences of the C
+#: runtimes' sin/cos/atan2: wine's msvcrt, glibc's aarch64 code vs its x86_64 FMA variants).
 CROSS_RTOL = 1e-9
 FAULT_TIME = 70.0  # the paper scenario (cosim/data/paper.toml)
 
-CASES = [(2, cs.WIN64)]
+CASES = [(2, cs.WIN64), (3, cs.WIN64), (3, cs.AARCH64)]
+#: FMI 3.0 against FMI 2.0, the same cores behind two layers: measured 0 (bit-identical).
+GENERATION_RTOL = 1e-12
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +99,16 @@ def test_closed_loop_matches_native(work: Path, generation: int, platform: cs.Pl
     assert cs.first_time(run, "controller.fault_detected") == cs.first_time(ref, "controller.fault_detected")
     for k in ("controller.t_detect", "controller.t_isolate", "controller.fault_thruster"):
         assert run[k][-1] == ref[k][-1], k
+
+
+def test_fmi3_closed_loop_matches_fmi2(work: Path) -> None:
+    """Same cores, same variables.toml, two layers: the same trajectories (native binaries)."""
+    ref = closed_loop(work, 2, cs.LINUX64)
+    run = closed_loop(work, 3, cs.LINUX64)
+    assert set(run) == set(ref) and np.array_equal(run["t"], ref["t"])
+    worst, where = cs.worst_relative_difference(ref, run)
+    assert worst <= GENERATION_RTOL, f"{where}: {worst:.3g} of its peak"
+    assert cs.first_time(run, "controller.fault_detected") == cs.first_time(ref, "controller.fault_detected")
 
 
 @pytest.mark.parametrize("model", MODELS)

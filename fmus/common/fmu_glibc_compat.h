@@ -17,5 +17,13 @@ __asm__(".symver pow,pow@GLIBC_2.2.5");
 __asm__(".symver exp2,exp2@GLIBC_2.2.5");
 __asm__(".symver log2,log2@GLIBC_2.2.5");
 __asm__(".symver hypot,hypot@GLIBC_2.2.5");
+#elif defined(__GLIBC__) && defined(__aarch64__) && !defined(__clang_analyzer__)
+/* the same on aarch64, whose first glibc (and so the original symbol versions) is 2.17 */
+__asm__(".symver exp,exp@GLIBC_2.17");
+__asm__(".symver log,log@GLIBC_2.17");
+__asm__(".symver pow,pow@GLIBC_2.17");
+__asm__(".symver exp2,exp2@GLIBC_2.17");
+__asm__(".symver log2,log2@GLIBC_2.17");
+__asm__(".symver hypot,hypot@GLIBC_2.17");
 #endif
 #endif
