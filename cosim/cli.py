@@ -159,6 +159,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
                    "is there, else python), compiled, or python; all give bit-identical results")
     p.add_argument("--debug-logging", action="store_true",
                    help="switch the FMUs' own logging on (every FMI call; shown with -vv)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI generation of the FMUs: 2 (default: DIR/<Model>.fmu) or 3 (DIR/fmi3/<Model>.fmu)")
     return _run
 
 
@@ -185,7 +187,7 @@ def _run(a: argparse.Namespace) -> int:
                                          logging_on=a.debug_logging)
         else:
             result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar,
-                              backend=a.backend, logging_on=a.debug_logging)
+                              backend=a.backend, logging_on=a.debug_logging, fmi=a.fmi)
     finally:
         bar.close()
     outputs = write_outputs(result, sc, out, plots=not a.no_plots)

@@ -17,6 +17,7 @@ from typing import Any, Callable
 from .component import Component
 from .errors import ScenarioError, SystemDescriptionError
 from .fmu import FMUComponent
+from .fmu3 import FMU3Component
 from .master import Master, RunResult
 from .results import summarize, write_csv, write_summary
 from .scenario import Scenario
@@ -31,8 +32,9 @@ _INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
 def resolve_fmus(fmu_dir: str | Path = "build", plant: str | Path | None = None,
-                 controller: str | Path | None = None) -> tuple[Path, Path]:
-    d = Path(fmu_dir)
+                 controller: str | Path | None = None, fmi: int = 2) -> tuple[Path, Path]:
+    """The FMU files: given ones, else DIR/<Model>.fmu (FMI 2.0) or DIR/fmi3/<Model>.fmu (FMI 3.0)."""
+    d = Path(fmu_dir) if fmi == 2 else Path(fmu_dir) / "fmi3"
     return (Path(plant) if plant else d / "ROVPlant.fmu", Path(controller) if controller else d / "ROVController.fmu")
 
 
@@ -71,18 +73,22 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
              controller_factory: Callable[[], Component] | None = None,
              validate: bool = True, progress: Callable[[int, int], None] | None = None,
              backend: str = "auto", record: dict[str, list[str]] | None = None,
-             logging_on: bool = False) -> RunResult:
+             logging_on: bool = False, fmi: int = 2) -> RunResult:
     """Load both components, run the scenario, close them (always), return what was recorded.
 
-    ``logging_on`` switches the FMUs' own logging on (messages at DEBUG level of ``cosim.fmu.*``).
+    ``logging_on`` switches the FMUs' own logging on (messages at DEBUG level of ``cosim.fmu.*``);
+    ``fmi`` picks the FMI generation of the FMUs (2 or 3).
     """
-    plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
+    if fmi not in (2, 3):
+        raise ScenarioError(f"fmi = {fmi!r}: the FMUs are FMI 2 or 3")
+    plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller, fmi)
+    fmu_class = FMUComponent if fmi == 2 else FMU3Component
     with ExitStack() as stack:
-        p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate,
-                                                               logging_on=logging_on)
+        p = plant_factory() if plant_factory else fmu_class(plant_path, PLANT, validate=validate,
+                                                            logging_on=logging_on)
         stack.enter_context(p)
-        c = controller_factory() if controller_factory else FMUComponent(ctrl_path, CONTROLLER, validate=validate,
-                                                                         logging_on=logging_on)
+        c = controller_factory() if controller_factory else fmu_class(ctrl_path, CONTROLLER, validate=validate,
+                                                                      logging_on=logging_on)
         stack.enter_context(c)
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
         scenario, step = with_step(scenario, c.default_step, f"the {c.name} FMU's DefaultExperiment")
