@@ -136,6 +136,16 @@ def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, pl
     return Outputs(csv, js, rep, figs, summary)
 
 
+def _fmu_class(fmu: Path) -> type[FMUComponent] | type[FMU3Component]:
+    """The component class for an FMU's generation (an SSP may hold FMI 2.0 or 3.0 FMUs)."""
+    from fmpy import read_model_description
+    try:
+        version = read_model_description(str(fmu), validate=False).fmiVersion
+    except Exception:  # the component class reports an unreadable FMU with its own message
+        return FMUComponent
+    return FMU3Component if version.startswith("3") else FMUComponent
+
+
 def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool = True,
                         progress: Callable[[int, int], None] | None = None, backend: str = "auto",
                         exchange: str | None = None, logging_on: bool = False) -> RunResult:
@@ -147,7 +157,7 @@ def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool =
     from .ssp import open_ssp
 
     with open_ssp(ssp) as spec, ExitStack() as stack:
-        comps = [stack.enter_context(FMUComponent(c.source, c.name, validate=validate, logging_on=logging_on))
+        comps = [stack.enter_context(_fmu_class(c.source)(c.source, c.name, validate=validate, logging_on=logging_on))
                  for c in spec.components]
         names = [c.name for c in comps]
         order = [CONTROLLER, PLANT] if set(names) == {CONTROLLER, PLANT} else names

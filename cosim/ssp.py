@@ -5,7 +5,11 @@ typed connectors (``ssc:Real``/``ssc:Integer``/``ssc:Boolean``) for every connec
 outputs worth observing and every bound parameter; inline ``ParameterBindings`` (an
 ``ssv:ParameterSet`` per component; ``external_ssv=True`` writes ``resources/<component>.ssv``
 files instead); the connection list; a ``DefaultExperiment`` with the OSP annotation
-``osp:FixedStepAlgorithm baseStepSize`` that libcosim reads as its step size.
+``osp:FixedStepAlgorithm baseStepSize`` that libcosim reads as its step size; and, in ``ssd:System``
+(the standard's extension point, SSP 1.0 section 2.1), the OpenModelica annotation
+``oms:SimulationInformation/oms:FixedStepMaster stepSize``: the OMSimulator command line picks the
+system type from it ("Unable to add System" without it).  FMI 3.0 FMUs go in the same way
+(Float64/Int32 variables are ssc:Real/ssc:Integer connectors).
 
 Importer notes: fmpy's ``simulate_ssp`` ignores the parameter bindings (pass them as its
 ``parameter_set``, see :func:`fmpy_parameter_set`) and sets every connector to 0.0 before the first
@@ -41,8 +45,10 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
+OMS_ANNOTATION = "org.openmodelica"
 PARAMETER_SET = "initialValues"
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
@@ -67,6 +73,10 @@ def _fmt(v: float | int | bool, kind: str) -> str:
     return repr(float(v))
 
 
+#: SSP 1.0 connector/parameter types of the FMI 2.0 and 3.0 variable types we use.
+_SSC_KIND = {"Enumeration": "Integer", "Float64": "Real", "Int32": "Integer"}
+
+
 @dataclass
 class _Var:
     kind: str
@@ -78,8 +88,10 @@ def _interface(fmu: Path) -> dict[str, _Var]:
     md = read_model_description(str(fmu), validate=False)
     out = {}
     for v in md.modelVariables:
+        if v.causality == "independent":  # FMI 3.0 time: not a connector
+            continue
         unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
-        kind = "Integer" if v.type == "Enumeration" else v.type
+        kind = _SSC_KIND.get(v.type, v.type)
         out[v.name] = _Var(kind, v.causality, unit)
     return out
 
@@ -142,6 +154,11 @@ def write_ssp(spec: SystemSpec, path: str | Path, observed: dict[str, list[str]]
     for c in spec.connections:
         ET.SubElement(cx, _q("ssd", "Connection"), {"startElement": c.src, "startConnector": c.src_var,
                                                     "endElement": c.dst, "endConnector": c.dst_var})
+    if spec.step_size:  # last child of ssd:System, where the SSP 1.0 schema puts Annotations
+        ann = ET.SubElement(ET.SubElement(system, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                            {"type": OMS_ANNOTATION})
+        info = ET.SubElement(ET.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+        ET.SubElement(info, _q("oms", "FixedStepMaster"), {"description": "oms-ma", "stepSize": repr(spec.step_size)})
     de_attrs = {"startTime": repr(spec.start_time)}
     if spec.stop_time is not None:
         de_attrs["stopTime"] = repr(spec.stop_time)
@@ -237,6 +254,10 @@ def read_ssd(ssd_path: Path, base: Path) -> SystemSpec:
         if c.src not in names or c.dst not in names:
             raise SystemDescriptionError(f"{source}: connection {c} names a component that is not in the system")
     spec = SystemSpec(comps, conns)
+    for ann in system.findall("ssd:Annotations/ssc:Annotation", NS):  # OMSimulator's step, if that is all
+        fsm = ann.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+        if ann.get("type") == OMS_ANNOTATION and fsm is not None and fsm.get("stepSize"):
+            spec.step_size = float(fsm.get("stepSize"))  # type: ignore[arg-type]
     de = root.find("ssd:DefaultExperiment", NS)
     if de is not None:
         spec.start_time = float(de.get("startTime", "0"))

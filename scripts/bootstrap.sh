@@ -42,3 +42,5 @@ fi
 .venv/bin/python fmus/build.py --out build
 # The system description other engines open (SSP 1.0: SystemStructure.ssd + both FMUs).
 .venv/bin/rov-cosim pack-ssp --plant build/ROVPlant.fmu --controller build/ROVController.fmu -o build/rov_system.ssp
+# The same system with the FMI 3.0 pair (build/fmi3/), for importers that prefer FMI 3.0.
+.venv/bin/rov-cosim pack-ssp --fmus build/fmi3 -o build/rov_system_fmi3.ssp
