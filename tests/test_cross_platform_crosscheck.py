@@ -19,6 +19,9 @@ from fmpy.util import read_csv, read_ref_opt_file
 
 from fmi_support import BUILD, ROOT
 
+# fmpy.cross_check imports scipy.ndimage.filters, deprecated in SciPy: not ours to fix
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
 MODELS = ("ROVPlant", "ROVController")
 EXPECTED = {  # (generation, interface, platform) per model, from what the FMUs ship
     "ROVPlant": {(g, i, p) for g, ps in (("2.0", ("linux64", "win64")),

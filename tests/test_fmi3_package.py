@@ -97,10 +97,10 @@ def _fault_run_args(model: str) -> dict:
     return {"start_values": {"x_ref": 0.5, "y_ref": -0.3}}
 
 
-@pytest.mark.parametrize("fmi_type", ["CoSimulation", "ModelExchange"])
-def test_fmpy_simulates_it_like_the_fmi2_fmu(model: str, fmi_type: str) -> None:
-    if fmi_type == "ModelExchange" and model != "ROVPlant":
-        pytest.skip("Co-Simulation only")
+@pytest.mark.parametrize("model_, fmi_type", [("ROVPlant", "CoSimulation"), ("ROVPlant", "ModelExchange"),
+                                              ("ROVController", "CoSimulation")])
+def test_fmpy_simulates_it_like_the_fmi2_fmu(model_: str, fmi_type: str) -> None:
+    model = model_
     kw = dict(stop_time=4.0, fmi_type=fmi_type, **_fault_run_args(model))
     if fmi_type == "ModelExchange":
         kw.update(solver="Euler", step_size=1e-3, output_interval=0.01)

@@ -218,7 +218,8 @@ def test_a_broken_model_does_not_keep_the_others_from_being_built(tree: Path, tm
     good = spec.read_text()
     try:
         spec.write_text(good.replace('type = "Real"', 'type = "Complex"', 1))
-        res = build(tree, "--out", str(tmp_path / "out"))
+        # one target and generation: what is tested here does not depend on them (and stays fast)
+        res = build(tree, "--out", str(tmp_path / "out"), "--native-only", "--fmi", "2")
         assert res.returncode == 1 and "build of Echo failed" in res.stderr, res.stderr
         assert (tmp_path / "out" / "ROVPlant.fmu").exists()
     finally:
