@@ -9,6 +9,7 @@ run to 1e-9 of its peak, and fault detection and isolation must happen at the sa
 from __future__ import annotations
 
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 import cross_support as cs
-from fmi_support import BUILD, ROOT
+from fmi_support import BUILD, ROOT, is_sanitized
 from test_fmi_package import FMI2_FUNCTIONS
 
 sys.path.insert(0, str(ROOT / "fmus"))
@@ -122,3 +123,20 @@ def test_win64_dll_exports_the_fmi2_api_and_needs_system_dlls_only(work: Path, m
     assert fmubuild.exported_symbols(dll, fmubuild.WIN64) == FMI2_FUNCTIONS
     deps = {d.upper() for d in fmubuild.dependencies(dll, fmubuild.WIN64)}
     assert deps <= {"KERNEL32.DLL", "MSVCRT.DLL"}, deps
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+@pytest.mark.parametrize("generation", [2, 3])
+def test_native_closed_loop_is_clean_under_valgrind(work: Path, generation: int) -> None:
+    """Both layers through a whole life cycle (instantiate, initialize, 300 steps, terminate, free):
+    no invalid access, no definite or indirect leak (the FMI 2.0 error paths: test_fmi_memcheck)."""
+    plant, ctrl = _unpacked(work, generation)
+    if is_sanitized(plant.binary(cs.LINUX64)):
+        pytest.skip("ASan build (ROV_FMU_DIR=build/sanitize): valgrind and ASan do not mix")
+    exe = cs.build_driver(cs.LINUX64, work)
+    plan = work / f"plan-vg-{generation}.txt"
+    cs.write_plan(plan, cs.LINUX64, plant, ctrl, stop=3.0)
+    res = subprocess.run(["valgrind", "-q", "--error-exitcode=9", "--leak-check=full",
+                          "--errors-for-leak-kinds=definite,indirect", str(exe), str(plan),
+                          str(work / f"out-vg-{generation}.csv")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
