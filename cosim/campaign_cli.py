@@ -136,10 +136,16 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], spec: CampaignSpec,
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     md = summary_markdown(summary, f"Campaign `{spec.name}`: {summary['runs']} runs, seed {spec.seed}")
     (out / "summary.md").write_text(md, encoding="utf-8")
+    for name in CAMPAIGN_FIGURES:  # every PNG in ``out`` belongs to these rows, also with --no-plots
+        (out / name).unlink(missing_ok=True)
     if plots and rows:
         from .campaign_plots import plot_campaign
         plot_campaign(rows, summary, out)
     return summary
+
+
+#: The PNGs :func:`write_summary` draws (cosim.campaign_plots).
+CAMPAIGN_FIGURES = ("confusion.png", "delays.png", "deviation.png")
 
 
 def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: Path,
@@ -203,11 +209,8 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     wall0 = time.perf_counter()
     if todo:
         from tqdm import tqdm
-        executor = make_executor(workers, scheduler)
-        log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
-        bar = tqdm(total=len(todo), unit="run", desc=spec.name,
-                   disable=not (progress and sys.stderr.isatty()),
-                   dynamic_ncols=True)
+        executor: Any = None
+        bar: Any = None
         counts = {"detected": 0, "false_alarms": 0}
 
         def record(row: dict[str, Any]) -> None:
@@ -218,8 +221,14 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
             bar.set_postfix(counts, refresh=False)
             bar.update(1)
 
+        # everything from here on inside the try: a Ctrl-C at any point (the pool's workers are
+        # still starting in the first second) ends with the summary of what is done
         try:
             with results:
+                executor = make_executor(workers, scheduler)
+                log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
+                bar = tqdm(total=len(todo), unit="run", desc=spec.name,
+                           disable=not (progress and sys.stderr.isatty()), dynamic_ncols=True)
                 try:
                     for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
                         record(row)
@@ -228,11 +237,13 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                     log.warning("interrupted: finishing the runs already running (Ctrl-C again to drop them)")
                     for row in executor.drain():
                         record(row)
-        except KeyboardInterrupt as exc:  # the second Ctrl-C
+        except KeyboardInterrupt as exc:  # the second Ctrl-C, or one before the first run was submitted
             interrupted = exc
         finally:
-            executor.close()
-            bar.close()
+            if executor is not None:
+                executor.close()
+            if bar is not None:
+                bar.close()
     rows = [r for i, r in done.items() if i < spec.runs]
     summary = write_summary(out, rows, spec, plots=plots)
     summary["wall_time_s"] = time.perf_counter() - wall0
@@ -320,9 +331,16 @@ def command(args: argparse.Namespace) -> int:
             print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
             return 2
         raise
+    if summary["runs"] and summary["failed"] == summary["runs"]:
+        first = summary["failed_runs"][0]
+        print(f"rov-cosim campaign: error: all {summary['runs']} runs failed (run {first['index']}: "
+              f"{first['error']}); see {args.out / 'runs.jsonl'}", file=sys.stderr)
+        return 1
+    if getattr(args, "quiet", False):
+        return 0
     print((args.out / "summary.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/ (runs.jsonl, runs.csv, summary.json, summary.md"
-          + ("" if args.no_plots else ", confusion.png, delays.png, deviation.png")
+          + ("" if args.no_plots else ", " + ", ".join(CAMPAIGN_FIGURES))
           + f") in {summary['wall_time_s']:.1f} s")
     return 0
 

@@ -22,12 +22,15 @@ import argparse
 import importlib
 import logging
 import math
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Sequence
 
 from . import __version__
 from .errors import CosimError, FMUError, ScenarioError
@@ -132,6 +135,35 @@ class _Progress:
             self.bar.close()
 
 
+@contextmanager
+def _sigint_deferred() -> Iterator[Callable[[], bool]]:
+    """While the outputs are written, the first Ctrl-C only asks the writer to wrap up (it polls
+    the returned callable); a second one raises KeyboardInterrupt as usual.
+
+    A KeyboardInterrupt raised at a random point of the output phase could leave a CSV cut
+    mid-row with no marker, or be swallowed as "Exception ignored in ..." when it lands in a
+    finalizer of matplotlib's, and the run would exit 0: a flag cannot be lost. A SIGINT that is
+    ignored (a background job of a non-interactive shell) stays ignored.
+    """
+    count = [0]
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
+        yield lambda: False
+        return
+
+    def on_sigint(signum: int, frame: object) -> None:
+        count[0] += 1
+        if count[0] > 1:
+            raise KeyboardInterrupt
+        log.warning("interrupted: finishing the file being written (Ctrl-C again to stop at once)")
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield lambda: count[0] > 0
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _num(v: float | None, spec: str) -> str:
     """A summary figure; None is one that could not be computed (not finite, or an empty window)."""
     return "n/a" if v is None else format(v, spec)
@@ -188,11 +220,22 @@ def _run(a: argparse.Namespace) -> int:
                               backend=a.backend, logging_on=a.debug_logging)
     finally:
         bar.close()
-    outputs = write_outputs(result, sc, out, plots=not a.no_plots)
+    with _sigint_deferred() as stop_requested:
+        log.info("writing outputs to %s", out)
+        outputs = write_outputs(result, sc, out, plots=not a.no_plots, stop_requested=stop_requested)
     s = outputs.summary_data
     if not result.completed:
         print(f"{PROG}: {result.stop_message()}; partial results written to {out}", file=sys.stderr)
-        return EXIT_INTERRUPTED if result.interrupted else EXIT_STOPPED
+        return EXIT_INTERRUPTED if result.interrupted or outputs.interrupted else EXIT_STOPPED
+    if outputs.interrupted:
+        o = s["outputs"]
+        what = ("results.csv complete" if o["csv_complete"] else
+                f"results.csv partial ({o['csv_rows']} of {len(result.time)} rows, marked by its last line)")
+        print(f"{PROG}: interrupted while writing the outputs: {what}, {len(o['figures'])} of 4 figures; "
+              f"summary.json and report.md written to {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if a.quiet:
+        return EXIT_OK
     det, iso = s["detection"], s["isolation"]
     pre = s["errors_pre_fault"]
     lines = [f"{sc.name}: {s['stop_reason']} in {s['wall_time_s']:.2f} s wall ({s['us_per_step']:.2f} us/step), "
@@ -310,8 +353,13 @@ def _engine(a: argparse.Namespace) -> int:
     cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD, csv_out=a.output)
     t_det = cols.get("controller.t_detect")
     iso = cols.get("controller.fault_thruster")
-    print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}"
-          + (f"; t_detect {t_det[-1]:g} s, isolated T{int(iso[-1])}" if t_det is not None and iso is not None else ""))
+    fdi = ""
+    if t_det is not None and iso is not None:
+        # the controller's outputs: t_detect is -1 and fault_thruster 0 until they happen
+        fdi = (f"; detected at {t_det[-1]:g} s" if t_det[-1] >= 0 else "; no fault detected")
+        fdi += f", isolated T{int(iso[-1])}" if iso[-1] > 0 else (", nothing isolated" if t_det[-1] >= 0 else "")
+    if not a.quiet:
+        print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}{fdi}")
     return EXIT_OK
 
 

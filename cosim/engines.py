@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import logging
 import os
 import shutil
@@ -165,8 +166,10 @@ def drive_fmpy(ssp: str, stop: float, step: float | None, record: list[str], out
     spec = read_ssp(ssp)
     res = simulate_ssp(ssp, stop_time=stop, step_size=h, parameter_set=fmpy_parameter_set(spec))
     names = res.dtype.names
-    # fmpy labels each row with the time at the *start* of its step; shift to the end
-    n = res.shape[0]
+    # fmpy labels each row with the time at the *start* of its step; shift to the end. Its loop
+    # runs `while time < stop` on a time summed as t += h: 1000 steps of 0.01 s sum to
+    # 9.99999999999998 s and it takes one step too many, dropped here
+    n = min(res.shape[0], int(round(stop / h)))
     rows = []
     for k in range(n):
         row = [(k + 1) * h]
@@ -178,6 +181,8 @@ def drive_fmpy(ssp: str, stop: float, step: float | None, record: list[str], out
 
 ENGINES: dict[str, Callable[[str, float, float | None, list[str], str], None]] = {
     "libcosim": drive_libcosim, "ecos": drive_ecos, "fmpy": drive_fmpy}
+#: The Python package each engine's driver imports.
+ENGINE_MODULES = {"libcosim": "libcosimpy", "ecos": "ecospy", "fmpy": "fmpy"}
 
 
 def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = None,
@@ -189,7 +194,16 @@ def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = N
     """
     if engine not in ENGINES:
         raise EngineError(f"unknown engine {engine!r} (have {', '.join(ENGINES)})")
+    module = ENGINE_MODULES[engine]
+    if importlib.util.find_spec(module) is None:
+        raise EngineError(f"engine {engine} needs the Python package {module}, not installed here: it is in the "
+                          f"[engines] extra (in the checkout: .venv/bin/python -m pip install \".[engines]\"; "
+                          f"else: pip install {module})")
     from .results import read_csv
+    # the child runs in its own temporary directory: a relative path means the caller's directory
+    ssp = Path(ssp).resolve()
+    if not ssp.is_file():
+        raise EngineError(f"{engine}: no such SSP archive: {ssp}")
     with tempfile.TemporaryDirectory(prefix=f"rov-{engine}-") as tmp:
         out = os.path.join(tmp, "out.csv")
         cmd = [sys.executable, "-m", "cosim.engines", engine, str(ssp), "--stop", repr(stop), "--out", out,

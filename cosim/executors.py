@@ -5,7 +5,7 @@ One interface, two implementations:
 * :class:`LocalExecutor` - a process pool over this machine's cores (default: all of them);
 * :class:`DaskExecutor` - a Dask distributed cluster at a scheduler address (``tcp://host:8786``)
   or an in-process ``distributed.LocalCluster``.  Dask is an optional extra
-  (``pip install "rov-ftc-fmu[dask]"``) imported only when used.
+  (``pip install ".[dask]"`` in the checkout) imported only when used.
 
 Tasks must be picklable top-level functions with picklable arguments; on a cluster every worker
 needs the package installed and the FMU paths readable (a shared file system).
@@ -19,6 +19,7 @@ import os
 import signal
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
 
@@ -101,10 +102,28 @@ def _bounded(submit: Callable[[T], Any], items: Iterable[T], in_flight: int,
 def _worker_init(initializer: Callable[[], None] | None) -> None:
     # Ctrl-C in a terminal reaches the whole process group: only the parent handles it (it stops
     # submitting, lets the running tasks finish and keeps their results); a worker that got it
-    # would die mid-task and break the pool.
+    # would die mid-task and break the pool. The worker was started with SIGINT blocked (see
+    # _sigint_blocked): ignore it, then unblock, which discards a Ctrl-C that came during start-up.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if initializer is not None:
         initializer()
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread while worker processes may be started (the pool starts them
+    in ``submit``): a child inherits the mask through fork and exec, so a Ctrl-C in its first second
+    (importing site, numpy, fmpy) cannot kill it with a "Fatal Python error: init_import_site" and
+    break the pool; this process gets the Ctrl-C as soon as the mask is restored."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 class LocalExecutor(Executor):
@@ -129,7 +148,8 @@ class LocalExecutor(Executor):
 
     def map_unordered(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         def submit(item: T) -> Future:
-            fut = self._pool.submit(fn, item)
+            with _sigint_blocked():
+                fut = self._pool.submit(fn, item)
             self._futures.add(fut)
             return fut
 
@@ -149,7 +169,9 @@ class LocalExecutor(Executor):
 
     def warm_up(self) -> None:
         """Starts every worker process now (for timing the work alone)."""
-        for fut in [self._pool.submit(os.getpid) for _ in range(2 * self.workers)]:
+        with _sigint_blocked():
+            futs = [self._pool.submit(os.getpid) for _ in range(2 * self.workers)]
+        for fut in futs:
             fut.result()
 
     def close(self) -> None:
@@ -170,8 +192,8 @@ class DaskExecutor(Executor):
         try:
             import distributed
         except ImportError as exc:
-            raise ExecutorError("--scheduler needs Dask: pip install \"rov-ftc-fmu[dask]\" "
-                                f"(dask[distributed]) ({exc})") from None
+            raise ExecutorError("--scheduler needs Dask: in the checkout, .venv/bin/python -m pip install "
+                                f"\".[dask]\" (dask[distributed]) ({exc})") from None
         self._distributed = distributed
         self._own_client = not isinstance(address, distributed.Client)
         try:

@@ -30,6 +30,14 @@ def write_report(summary: dict[str, Any], out_dir: str | Path, figures: Sequence
     lines = [f"# Co-simulation report: {s['scenario']}", "",
              f"{s['stop_reason']}; step {s['step_s']:g} s, {s['exchange']} exchange (order: {', '.join(s['order'])}), "
              f"wall time {s['wall_time_s']:.2f} s ({_n(s['us_per_step'], '.2f')} us per step).", ""]
+    o = s.get("outputs")
+    if o and not o.get("csv_complete"):
+        lines += [f"**Outputs incomplete** (interrupted while writing): {o['csv']} holds {o['csv_rows']} of the "
+                  f"{s['steps'] + 1} rows recorded and ends with a `# partial:` line"
+                  + ("" if o.get("figures") else "; no figures") + ".", ""]
+    elif o and o.get("interrupted"):
+        lines += [f"**Outputs incomplete** (interrupted while writing): {o['csv']} is complete; figures written: "
+                  f"{', '.join(o['figures']) or 'none'}.", ""]
     if s.get("fault"):
         f = s["fault"]
         lines += [f"Fault: T{f['thruster']} {f['type']} at {f['time_s']:g} s, value {f['value_N']:g} N. "
@@ -40,13 +48,13 @@ def write_report(summary: dict[str, Any], out_dir: str | Path, figures: Sequence
               f"| isolated thruster | {('T' + str(iso['thruster'])) if iso['thruster'] else 'none'} at {_n(iso['time_s'], '.3f', ' s')} (delay {_n(iso['delay_s'], '.3f', ' s')}) |",
               f"| estimated actual thrust of the isolated thruster | {_n(iso['fault_estimate_N'], '.1f', ' N')} |",
               f"| max error {pre['window_s'][0]:g}-{pre['window_s'][1]:g} s (x, y, phi) | "
-              f"{_n(pre['x_m'], '.2e', ' m')}, {_n(pre['y_m'], '.2e', ' m')}, {_n(pre['phi_deg'], '.3f', ' deg')} |"]
+              f"{_n(pre['x_m'], '.2e', ' m')}, {_n(pre['y_m'], '.2e', ' m')}, {_n(pre['phi_deg'], '.2e', ' deg')} |"]
     if peak:
         lines.append(f"| peak error after the fault (x, y, phi) | {_n(peak['x_m'], '.2e', ' m')}, "
                      f"{_n(peak['y_m'], '.2e', ' m')}, {_n(peak['phi_deg'], '.3f', ' deg')} |")
     if rec:
         lines.append(f"| max error {rec['window_s'][0]:g}-{rec['window_s'][1]:g} s (x, y, phi) | "
-                     f"{_n(rec['x_m'], '.2e', ' m')}, {_n(rec['y_m'], '.2e', ' m')}, {_n(rec['phi_deg'], '.3f', ' deg')} |")
+                     f"{_n(rec['x_m'], '.2e', ' m')}, {_n(rec['y_m'], '.2e', ' m')}, {_n(rec['phi_deg'], '.2e', ' deg')} |")
     lines.append(f"| back within tolerance from | {_n(s.get('recovery_time_s'), '.2f', ' s')} |")
     lines.append(f"| peak commanded thrust | {_n(s['peak_thrust_N'], '.0f', ' N')} |")
     for k, e in s["observation_errors"].items():

@@ -8,45 +8,77 @@ surfaces, peak thrusts, plus how the run went (steps, wall time, per-step cost, 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .master import RunResult
 from .scenario import Scenario
 
-__all__ = ["write_csv", "summarize", "write_summary", "read_csv"]
+__all__ = ["write_csv", "summarize", "write_summary", "read_csv", "write_csv_rows", "PARTIAL_MARK"]
 
 _VEL = ("x_dot", "y_dot", "phi_dot")
 
 
-def write_csv(result: RunResult, path: str | Path) -> Path:
-    """time plus every recorded column (``<instance>.<variable>``), one row per communication point.
+#: First characters of the line that ends a CSV whose writing was interrupted (a comment line:
+#: :func:`read_csv` and numpy's loadtxt skip it, a reader of the text sees it).
+PARTIAL_MARK = "# partial:"
+_CSV_CHUNK = 2000  # rows per write: how long an interrupt waits at most (~10 ms of formatting)
 
-    Written with what exists: a stopped run gives the rows up to the stop.
+
+def write_csv(result: RunResult, path: str | Path) -> Path:
+    """:func:`write_csv_rows` without interruption; returns the path."""
+    write_csv_rows(result, path)
+    return Path(path)
+
+
+def write_csv_rows(result: RunResult, path: str | Path, stop_requested: Callable[[], bool] | None = None) -> int:
+    """time plus every recorded column (``<instance>.<variable>``), one row per communication point;
+    returns the number of data rows written.
+
+    Written with what exists: a stopped run gives the rows up to the stop. If ``stop_requested``
+    returns True between chunks of rows (Ctrl-C while writing), the file ends with a line starting
+    with :data:`PARTIAL_MARK` that says how many of the rows it holds: a CSV is either complete or
+    says that it is not.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result.columns)
     data = [result.time] + [result.columns[n] for n in names]
+    n = len(result.time)
+    written = 0
     with path.open("w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(["time"] + names) + "\n")
-        if len(result.time):
+        if n:
             cols = np.column_stack([np.asarray(d, dtype=float) for d in data])
-            int_cols = {k + 1 for k, n in enumerate(names) if result.columns[n].dtype.kind in "iub"}
+            int_cols = {k + 1 for k, c in enumerate(names) if result.columns[c].dtype.kind in "iub"}
             fmt = ["%d" if k in int_cols else "%.17g" for k in range(cols.shape[1])]
-            np.savetxt(fh, cols, delimiter=",", fmt=fmt)
-    return path
+            while written < n:
+                if stop_requested is not None and stop_requested():
+                    fh.write(f"{PARTIAL_MARK} writing was interrupted; this file holds {written} of the "
+                             f"{n} rows recorded\n")
+                    break
+                buf = io.StringIO()
+                np.savetxt(buf, cols[written:written + _CSV_CHUNK], delimiter=",", fmt=fmt)
+                fh.write(buf.getvalue())  # whole rows only: an interrupt lands between chunks
+                written = min(n, written + _CSV_CHUNK)
+    return written
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a CSV written by :func:`write_csv` (or by an engine driver) as float arrays."""
     with Path(path).open(newline="", encoding="utf-8") as fh:
         header = next(csv.reader(fh))
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    with warnings.catch_warnings():  # a run stopped at once, or a CSV interrupted before its first row
+        warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if data.size == 0:
+        data = np.empty((0, len(header)))
     return {h.strip(): data[:, k] for k, h in enumerate(header)}
 
 

@@ -18,7 +18,7 @@ from .component import Component
 from .errors import ScenarioError, SystemDescriptionError
 from .fmu import FMUComponent
 from .master import Master, RunResult
-from .results import summarize, write_csv, write_summary
+from .results import summarize, write_csv_rows, write_summary
 from .scenario import Scenario
 from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
@@ -108,26 +108,61 @@ class Outputs:
     report: Path
     figures: list[Path]
     summary_data: dict[str, Any]
+    csv_rows: int = 0
+    interrupted: bool = False  # a stop was requested while writing: the CSV may be partial, figures missing
 
 
 def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, plots: bool = True,
-                  extra: dict[str, Any] | None = None) -> Outputs:
-    """results.csv, summary.json, fig2..fig5 PNGs and report.md in ``out_dir`` (created)."""
-    from .plots import plot_all
+                  extra: dict[str, Any] | None = None,
+                  stop_requested: Callable[[], bool] | None = None) -> Outputs:
+    """results.csv, summary.json, fig2..fig5 PNGs and report.md in ``out_dir`` (created).
+
+    The figures of an earlier run in ``out_dir`` are removed first (also with ``plots=False``), so
+    that every PNG there belongs to these results. ``stop_requested`` (Ctrl-C while writing, see the
+    CLI) is polled between pieces of work: once it returns True the CSV ends with its
+    :data:`~cosim.results.PARTIAL_MARK` line, no further figure is drawn, and summary.json and
+    report.md are still written, saying what was written (``summary["outputs"]``).
+    """
+    from .plots import FIGURES
     from .report import write_report
 
+    stop = stop_requested or (lambda: False)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    csv = write_csv(result, out / "results.csv")
+    for name in FIGURES:
+        (out / name).unlink(missing_ok=True)
     summary = summarize(result, scenario, extra)
+    n_rows = len(result.time)
+    state: dict[str, Any] = {"csv": "results.csv", "csv_rows": 0, "csv_complete": False, "figures": [],
+                             "interrupted": False}
+    summary["outputs"] = state
+    csv, js = out / "results.csv", out / "summary.json"
+    # summary and report first: they take milliseconds and say what happened even if writing the
+    # rest (90 % of a paper run's wall time) is cut short
+    write_summary(summary, js)
+    write_report(summary, out, [])
     figs: list[Path] = []
-    if plots and len(result.time) > 1:
-        figs = plot_all(result.time, result.columns, out, scenario.set_point,
-                        scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
-                        title=scenario.name)
-    js = write_summary(summary, out / "summary.json")
+    try:
+        state["csv_rows"] = write_csv_rows(result, csv, stop)
+        state["csv_complete"] = state["csv_rows"] == n_rows
+        if plots and len(result.time) > 1 and not stop():
+            log.info("drawing the figures")
+            figs = _plot(result, scenario, summary, out)
+    except KeyboardInterrupt:  # a second Ctrl-C: stop drawing, keep what is written
+        log.warning("interrupted again while writing outputs: skipping what is left")
+        state["interrupted"] = True
+    state["figures"] = [f.name for f in figs]
+    state["interrupted"] = bool(state["interrupted"] or stop())
+    write_summary(summary, js)
     rep = write_report(summary, out, figs)
-    return Outputs(csv, js, rep, figs, summary)
+    return Outputs(csv, js, rep, figs, summary, state["csv_rows"], state["interrupted"])
+
+
+def _plot(result: RunResult, scenario: Scenario, summary: dict[str, Any], out: Path) -> list[Path]:
+    from .plots import plot_all
+    return plot_all(result.time, result.columns, out, scenario.set_point,
+                    scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
+                    title=scenario.name)
 
 
 def simulate_ssp_system(ssp: str | Path, scenario: Scenario, *, validate: bool = True,

@@ -7,7 +7,6 @@ A short campaign (40 s horizon) keeps this quick; the shipped 200-run campaign i
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from fmi_support import private_fmu_copies
+from proc_support import ctrl_c, popen_interruptible
 
 from cosim.campaign import SHIPPED_CAMPAIGN, draw_run, load_campaign
 from cosim.campaign_cli import CampaignAbort, run_campaign
@@ -103,15 +103,14 @@ def test_resume_after_ctrl_c_loses_nothing_and_reruns_nothing(fmus, tmp_path: Pa
     f = tmp_path / "c.toml"
     f.write_text(campaign_text(fmus, 24))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim", "campaign", str(f), "--out", str(out),
-                             "--workers", "1", "--no-progress", "--no-plots"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = popen_interruptible([sys.executable, "-m", "cosim", "campaign", str(f), "--out", str(out),
+                                "--workers", "1", "--no-progress", "--no-plots"])
     log = out / "runs.jsonl"
     deadline = time.monotonic() + 120
     while not (log.exists() and log.read_text().count("\n") >= 2):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
+    ctrl_c(proc)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     first = log.read_text()

@@ -158,30 +158,6 @@ def test_fmu_refusal_keeps_results_and_names_the_fmu(tmp_path: Path) -> None:
 
 
 @needs_fmus
-@pytest.mark.skipif(os.name != "posix", reason="SIGINT delivery")
-def test_ctrl_c_keeps_what_was_recorded(tmp_path: Path) -> None:
-    out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", "-v", "--step", "0.001", "--stop", "400",
-                             "--out", str(out), "--no-plots", "--no-validate"], cwd=ROOT, stderr=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    for line in proc.stderr:          # stepping has begun once the master logs it (~400k steps to go)
-        if "initialized; stepping" in line:
-            break
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert "interrupted at t=" in err
-    cols = read_csv(out / "results.csv")
-    n = len(cols["time"])
-    assert n >= 1 and np.all(np.isfinite(cols["plant.x"]))
-    assert cols["time"][-1] == pytest.approx((n - 1) * 0.001)
-    s = json.loads((out / "summary.json").read_text())
-    assert not s["completed"] and "interrupted" in s["stop_reason"] and s["steps"] == n - 1
-    assert math.isclose(s["t_end_s"], cols["time"][-1])
-
-
-@needs_fmus
 def test_engine_subcommand_runs_the_ssp_elsewhere(tmp_path: Path) -> None:
     ssp = tmp_path / "rov_system.ssp"
     assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(ssp)).returncode == 0

@@ -84,6 +84,8 @@ def test_report_shows_only_the_figures_of_this_run(tmp_path: Path) -> None:
     t = np.arange(0, 101) * 0.1
     first = write_outputs(_result(t), sc, tmp_path)
     assert len(first.figures) == 4 and all(f"]({f.name})" in first.report.read_text() for f in first.figures)
-    again = write_outputs(_result(t), sc, tmp_path, plots=False)   # the PNGs of the first run stay behind
-    assert again.figures == [] and all(f.exists() for f in first.figures)
+    again = write_outputs(_result(t), sc, tmp_path, plots=False)   # --no-plots: the old PNGs go
+    assert again.figures == [] and not any(f.exists() for f in first.figures)
     assert "![" not in again.report.read_text()
+    assert again.summary_data["outputs"] == {"csv": "results.csv", "csv_rows": 101, "csv_complete": True,
+                                             "figures": [], "interrupted": False}
