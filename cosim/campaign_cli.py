@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .campaign import SHIPPED_CAMPAIGN, CampaignError, CampaignSpec, load_campaign
-from .campaign_run import ROW_FIELDS, RunTask, default_fmus, run_one
+from .campaign_run import ROW_FIELDS, RunTask, run_one
 
 __all__ = ["ResultLog", "run_campaign", "write_summary", "add_parser", "main", "CampaignAbort"]
 
@@ -101,8 +101,7 @@ def _header(spec: CampaignSpec, plant: Path, controller: Path) -> dict[str, Any]
         try:
             md = load_model_description(path, validate=True)
         except Exception as exc:
-            raise CampaignAbort(f"{path}: {exc}" + (" (build the FMUs: .venv/bin/python fmus/build.py --out build)"
-                                                   if not path.exists() else "")) from None
+            raise CampaignAbort(f"{path}: {exc}") from None
         guids[name] = md.guid
     return {"campaign": spec.to_json(), "fingerprint": spec.fingerprint(),
             "plant": str(plant), "controller": str(controller), "guids": guids}
@@ -157,7 +156,8 @@ def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: 
 def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                  scheduler: Any = None, resume: bool = False, backend: str = "auto",
                  progress: bool = True, plots: bool = True,
-                 plant: Path | None = None, controller: Path | None = None) -> dict[str, Any]:
+                 plant: Path | None = None, controller: Path | None = None,
+                 fmu_dir: Path | None = None) -> dict[str, Any]:
     """Runs the runs of ``spec`` not yet in ``out/runs.jsonl`` and writes the summary.
 
     Raises :class:`CampaignAbort` before anything runs if the output directory holds another
@@ -166,8 +166,12 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     re-raises ``KeyboardInterrupt``.
     """
     from .executors import make_executor
-    d_plant, d_ctrl = default_fmus(spec)
-    plant, controller = plant or d_plant, controller or d_ctrl
+    from .errors import FMUError
+    from .locate import find_fmus
+    try:  # the lookup of every subcommand (cosim.locate): named files, build/, the installed copies
+        plant, controller = find_fmus(fmu_dir, plant or spec.plant, controller or spec.controller)
+    except FMUError as exc:
+        raise CampaignAbort(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     results = ResultLog(out / "runs.jsonl")
     snapshot = out / "fmus"
@@ -283,10 +287,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="continue the campaign in DIR, skipping the runs already recorded")
     p.add_argument("--runs", metavar="N", type=int, default=None,
                    help="override the number of runs in the file (same draws for the runs they share)")
+    p.add_argument("--fmus", metavar="DIR", type=Path, default=None,
+                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: as `run`)")
     p.add_argument("--plant", metavar="FMU", type=Path, default=None,
-                   help="plant FMU (default: simulation.plant of the file, else build/ROVPlant.fmu)")
+                   help="plant FMU (default: simulation.plant of the file, else ROVPlant.fmu found as `run` finds "
+                        "it: build/, else the installed copy)")
     p.add_argument("--controller", metavar="FMU", type=Path, default=None,
-                   help="controller FMU (default: simulation.controller, else build/ROVController.fmu)")
+                   help="controller FMU (default: simulation.controller, else ROVController.fmu as for --plant)")
     p.add_argument("--backend", choices=["auto", "compiled", "python"], default="auto",
                    help="stepping loop: the compiled one when it builds (auto), or Python")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -317,7 +324,8 @@ def command(args: argparse.Namespace) -> int:
         summary = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                                resume=args.resume, backend=args.backend,
                                progress=not (args.no_progress or getattr(args, "quiet", False)),
-                               plots=not args.no_plots, plant=args.plant, controller=args.controller)
+                               plots=not args.no_plots, plant=args.plant, controller=args.controller,
+                               fmu_dir=args.fmus)
     except CampaignError as exc:
         print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
         return 2

@@ -30,13 +30,15 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 from . import __version__
 from .errors import CosimError, FMUError, ScenarioError
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelDescription
+
+    from .scenario import Scenario
 
 __all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
 
@@ -89,8 +91,9 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _fmu_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fmus", metavar="DIR", default="build",
-                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: %(default)s)")
+    p.add_argument("--fmus", metavar="DIR",
+                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: build/ of the working "
+                        "directory, else of the source checkout, else the copies installed with the package)")
     p.add_argument("--plant", metavar="FMU", help="plant FMU (default: DIR/ROVPlant.fmu)")
     p.add_argument("--controller", metavar="FMU", help="controller FMU (default: DIR/ROVController.fmu)")
 
@@ -185,7 +188,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
                    "else the controller FMU's DefaultExperiment stepSize)")
     p.add_argument("--stop", type=_positive, metavar="S", help="stop time in s (default: the scenario's)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
+    p.add_argument("--no-validate", action="store_true", help="skip the checks before the run: fmpy's static "
+                   "validation of the FMUs and the scenario's values against the FMUs (as `validate` does)")
     p.add_argument("--backend", default="auto", metavar="NAME",
                    help="stepping loop: auto (default: the compiled loop of cosim.fastloop where a C compiler "
                    "is there, else python), compiled, or python; all give bit-identical results")
@@ -195,13 +199,17 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
 
 
 def _run(a: argparse.Namespace) -> int:
-    from .run import simulate, simulate_ssp_system, write_outputs
+    from .run import resolve_fmus, simulate, simulate_ssp_system, write_outputs
     from .scenario import load_scenario
 
     from .master import BACKENDS
 
     sc = load_scenario(a.scenario)
-    sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop)
+    sc = _with_options(sc, exchange=a.exchange, step=a.step, stop=a.stop)
+    from .validate import check_against_fmus, check_fault_time
+    note = check_fault_time(sc, stop_from_command_line=a.stop is not None)
+    if note:  # --stop cut the run short of the fault on purpose (a quick look): said with -v
+        log.info("--stop %g: %s", a.stop, note)
     if a.backend not in BACKENDS:
         try:
             importlib.import_module("cosim.fastloop")  # registers "compiled"
@@ -216,7 +224,14 @@ def _run(a: argparse.Namespace) -> int:
             result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar, backend=a.backend,
                                          logging_on=a.debug_logging)
         else:
-            result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar,
+            plant, controller = resolve_fmus(a.fmus, a.plant, a.controller)
+            try:
+                if not a.no_validate:
+                    check_against_fmus(sc, plant, controller)   # the check `validate` makes: both agree
+            except ScenarioError as exc:  # e.g. --stop 10.005 against the FMU's 10 ms step
+                given = {k: v for k, v in (("step", a.step), ("stop", a.stop)) if v is not None}
+                raise _option_error(exc, given, sc) from None
+            result = simulate(sc, plant, controller, validate=not a.no_validate, progress=bar,
                               backend=a.backend, logging_on=a.debug_logging)
     finally:
         bar.close()
@@ -254,6 +269,28 @@ def _run(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _with_options(sc: Scenario, **options: Any) -> Scenario:
+    """The scenario with --step/--stop/--exchange applied; a refused value is the option's error,
+    not the scenario file's (which is fine)."""
+    given = {k: v for k, v in options.items() if v is not None}
+    try:
+        return sc.with_overrides(**given)
+    except ScenarioError as exc:
+        raise _option_error(exc, given, sc) from None
+
+
+def _option_error(exc: ScenarioError, given: dict[str, Any], sc: Scenario) -> ScenarioError:
+    """An [experiment] error that --step/--stop caused, named after the options."""
+    text = str(exc)
+    if not given or "[experiment] " not in text:
+        return exc
+    opts = " ".join(f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}" for k, v in given.items())
+    head, what = text.split("[experiment] ", 1)   # head: "scenario FILE (where the step came from): "
+    origin = head[head.find("(") + 1:head.rfind(")")] if "(" in head else ""
+    note = f"; {origin}" if origin and origin != "command line" else ""
+    return ScenarioError(f"{opts}: {what} (scenario {sc.source}{note})")
+
+
 # ---------------------------------------------------------------------- validate
 @command("validate", help="check a scenario file, the FMUs and an SSP archive without running",
          description="Validate a scenario (schema and values), the FMUs (fmpy.validation, loadable, interface "
@@ -273,9 +310,12 @@ def _validate(a: argparse.Namespace) -> int:
     from .scenario import load_scenario
     from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
+    from .validate import check_against_fmus, check_fault_time
+
     sc = load_scenario(a.scenario)
-    print(f"scenario {sc.source}: ok")
+    check_fault_time(sc)
     if a.no_fmus:
+        print(f"scenario {sc.source}: ok (not checked against the FMUs)")
         return EXIT_OK
     pp, cp = resolve_fmus(a.fmus, a.plant, a.controller)
     with FMUComponent(pp, PLANT) as p, FMUComponent(cp, CONTROLLER) as c:
@@ -286,8 +326,11 @@ def _validate(a: argparse.Namespace) -> int:
                     raise FMUError(comps[inst].name, "interface check", detail=f"{var} must be an {want}")
         check_overrides(sc, comps)
         with_step(sc, c.default_step, f"the {c.name} FMU's DefaultExperiment")  # the horizon in the steps run takes
-        print(f"{pp}: ok ({len(p.variable_names)} variables)")
-        print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
+    # the values and the step against the FMUs' declared ranges and their own checks, as `run` does
+    h = check_against_fmus(sc, pp, cp)
+    print(f"scenario {sc.source}: ok (accepted by both FMUs at a step of {h:g} s)")
+    print(f"{pp}: ok ({len(p.variable_names)} variables)")
+    print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
     if a.ssp:
         from .ssp import read_ssp
         spec = read_ssp(a.ssp)
@@ -368,14 +411,16 @@ def _engine(a: argparse.Namespace) -> int:
          description="Print the variables (name, causality, variability, type, start, unit) of FMUs, or the "
                      "components, connections and parameter values of an SSP archive.")
 def _configure_info(p: argparse.ArgumentParser) -> Runner:
-    p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs in build/)")
+    p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs, found as "
+                   "`run` finds them: build/, else the installed copies)")
     p.add_argument("--markdown", action="store_true", help="FMU variables as a Markdown table (for documentation)")
     return _info
 
 
 def _info(a: argparse.Namespace) -> int:
     from .fmu import load_model_description
-    files = a.files or ["build/ROVPlant.fmu", "build/ROVController.fmu"]
+    from .locate import find_fmus
+    files = a.files or [str(f) for f in find_fmus()]
     for f in files:
         if f.endswith(".ssp"):
             from .ssp import read_ssp

@@ -195,7 +195,11 @@ def run_engine(engine: str, ssp: str | Path, stop: float, step: float | None = N
     if engine not in ENGINES:
         raise EngineError(f"unknown engine {engine!r} (have {', '.join(ENGINES)})")
     module = ENGINE_MODULES[engine]
-    if importlib.util.find_spec(module) is None:
+    try:
+        missing = importlib.util.find_spec(module) is None
+    except (ImportError, ValueError):
+        missing = True
+    if missing:
         raise EngineError(f"engine {engine} needs the Python package {module}, not installed here: it is in the "
                           f"[engines] extra (in the checkout: .venv/bin/python -m pip install \".[engines]\"; "
                           f"else: pip install {module})")

@@ -43,6 +43,10 @@ _KIND_OF_TYPE: dict[str, Kind] = {"Real": "Real", "Integer": "Integer", "Boolean
 # process, never freed, routing by the componentEnvironment each instance registers (its name).
 _ENV_NAMES: dict[int, str] = {}
 _ENV_IDS = itertools.count(1)
+# The last error an instance logged (status fmi2Discard and worse), by componentEnvironment: the
+# FMU says *why* in its log, the status says only *that*; FMUComponent.fail puts the why into the
+# FMUError, so that the one-line message (and a campaign's runs.jsonl) carries it.
+_LAST_ERROR: dict[int, str] = {}
 
 
 def _route_log(env: int | None, instance: bytes | None, status: int, category: bytes | None,
@@ -51,6 +55,8 @@ def _route_log(env: int | None, instance: bytes | None, status: int, category: b
     # fmpy's proxy has undone '%%'; FMI 2.0 (2.1.5) escapes a literal '#' as '##' (#r12# names a variable)
     text = (message or b"").decode("utf-8", "replace").replace("##", "#")
     cat = (category or b"").decode("utf-8", "replace")
+    if status >= 2 and env:
+        _LAST_ERROR[env] = text
     FMU_LOG.getChild(name).log(_LEVELS.get(status, logging.ERROR), "[%s] %s", cat, text)
 
 
@@ -64,8 +70,8 @@ def load_model_description(path: str | Path, validate: bool = True) -> ModelDesc
     """
     path = Path(path)
     if not path.is_file():
-        hint = " (build the FMUs with: python fmus/build.py --out build)" if path.name in (
-            "ROVPlant.fmu", "ROVController.fmu") else ""
+        from .locate import BUILD_HINT
+        hint = f"; {BUILD_HINT}" if path.name in ("ROVPlant.fmu", "ROVController.fmu") else ""
         raise FMUError(path.name, "load", detail=f"no such file: {path}{hint}")
     try:
         md = read_model_description(str(path), validate=validate)
@@ -182,7 +188,8 @@ class FMUComponent(Component):
         After fmi2Discard the instance may still be terminated; after fmi2Error only freed;
         after fmi2Fatal the standard allows no further call at all.
         """
-        err = FMUError(self.name, function, status, self.time if time is None else time)
+        reason = _LAST_ERROR.pop(getattr(self, "_env", 0), "")
+        err = FMUError(self.name, function, status, self.time if time is None else time, detail=reason)
         if status >= 2 and self.failure is None:
             self.failure = err
             self._state = {2: "discarded", 3: "failed", 4: "fatal"}.get(status, "failed")
@@ -241,6 +248,7 @@ class FMUComponent(Component):
             self._c = None
             self._state = "freed"
             _ENV_NAMES.pop(self._env, None)
+            _LAST_ERROR.pop(self._env, None)
             try:
                 self._slave.freeLibrary()
             except Exception:  # pragma: no cover - unloading is best effort

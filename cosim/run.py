@@ -17,6 +17,7 @@ from typing import Any, Callable
 from .component import Component
 from .errors import ScenarioError, SystemDescriptionError
 from .fmu import FMUComponent
+from .locate import find_fmus
 from .master import Master, RunResult
 from .results import summarize, write_csv_rows, write_summary
 from .scenario import Scenario
@@ -30,10 +31,10 @@ DEFAULT_STEP = 0.01  # used only if neither the scenario nor the controller FMU 
 _INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
-def resolve_fmus(fmu_dir: str | Path = "build", plant: str | Path | None = None,
+def resolve_fmus(fmu_dir: str | Path | None = None, plant: str | Path | None = None,
                  controller: str | Path | None = None) -> tuple[Path, Path]:
-    d = Path(fmu_dir)
-    return (Path(plant) if plant else d / "ROVPlant.fmu", Path(controller) if controller else d / "ROVController.fmu")
+    """(plant, controller) FMU paths by the one lookup of :func:`cosim.locate.find_fmus`."""
+    return find_fmus(fmu_dir, plant, controller)
 
 
 def with_step(scenario: Scenario, step: float | None, source: str) -> tuple[Scenario, float]:
@@ -66,7 +67,7 @@ def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
 
 
 def simulate(scenario: Scenario, plant: str | Path | None = None, controller: str | Path | None = None, *,
-             fmu_dir: str | Path = "build",
+             fmu_dir: str | Path | None = None,
              plant_factory: Callable[[], Component] | None = None,
              controller_factory: Callable[[], Component] | None = None,
              validate: bool = True, progress: Callable[[int, int], None] | None = None,
@@ -76,7 +77,8 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
 
     ``logging_on`` switches the FMUs' own logging on (messages at DEBUG level of ``cosim.fmu.*``).
     """
-    plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
+    if plant_factory is None or controller_factory is None:
+        plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
     with ExitStack() as stack:
         p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate,
                                                                logging_on=logging_on)

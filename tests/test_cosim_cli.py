@@ -149,9 +149,16 @@ def test_bad_fmu_is_one_line_and_exit_1(tmp_path: Path) -> None:
 def test_fmu_refusal_keeps_results_and_names_the_fmu(tmp_path: Path) -> None:
     sc = tmp_path / "impossible.toml"
     sc.write_text('[fault]\nthruster = 1\ntype = "stuck"\ntime = 0.5\nvalue = 1e9\n')  # |T-bar| > T_max
-    p = cli("run", "--scenario", str(sc), "--out", str(tmp_path / "o"), "--no-plots")
+    # validation (as `validate` does) refuses it with the FMU's reason, before anything runs
+    p = cli("run", "--scenario", str(sc), "--out", str(tmp_path / "v"), "--no-plots")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert "ROVPlant refuses it" in p.stderr and "|fault_value| <= T_max = 3000" in p.stderr
+    assert not (tmp_path / "v").exists()
+    # without the checks, the FMU refuses it at t = 0: partial results, its reason in the message
+    p = cli("run", "--scenario", str(sc), "--out", str(tmp_path / "o"), "--no-plots", "--no-validate")
     assert p.returncode == 1
     assert "stopped in plant at t=0 s" in p.stderr and "partial results written" in p.stderr
+    assert "|fault_value| <= T_max" in p.stderr.splitlines()[-1]
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert not s["completed"] and s["stopped_in"] == "plant"
     assert (tmp_path / "o" / "results.csv").is_file()
@@ -198,3 +205,119 @@ def test_engine_horizon_beyond_the_step_limit_is_a_usage_error(tmp_path: Path, e
     for w in words:
         assert w in lines[0], lines[0]
     assert not out.exists()
+
+
+def cli_in(cwd: Path, *args: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+@needs_fmus
+@pytest.mark.parametrize("engine", ["fmpy", "libcosim", "ecos"])
+def test_engine_takes_relative_paths_and_stops_at_the_stop_time(tmp_path: Path, engine: str) -> None:
+    # the README's `rov-cosim engine libcosim build/rov_system.ssp -o libcosim.csv`, from a directory
+    # the child process (which runs in its own temporary directory) does not share
+    (tmp_path / "build").mkdir()
+    assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(tmp_path / "build" / "rov_system.ssp")).returncode == 0
+    p = cli_in(tmp_path, "engine", engine, "build/rov_system.ssp", "--stop", "1", "-o", f"{engine}.csv")
+    assert p.returncode == 0, p.stderr
+    cols = read_csv(tmp_path / f"{engine}.csv")
+    # 100 steps of 10 ms to exactly 1 s: fmpy's own loop (t += h while t < stop) takes one too many
+    assert len(cols["time"]) == 100 and cols["time"][-1] == pytest.approx(1.0, abs=1e-12)
+    assert "no fault detected" in p.stdout and "isolated T0" not in p.stdout
+
+
+@needs_fmus
+def test_engine_says_which_extra_a_missing_engine_needs(tmp_path: Path) -> None:
+    ssp = tmp_path / "s.ssp"
+    assert cli("pack-ssp", "--fmus", str(BUILD), "-o", str(ssp)).returncode == 0
+    # the engine package hidden from the child's imports, as in an install without the [engines] extra
+    shadow = tmp_path / "shadow"
+    shadow.mkdir()
+    (shadow / "sitecustomize.py").write_text(
+        "import sys\nclass _Hide:\n    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] == 'libcosimpy':\n            raise ModuleNotFoundError(name)\n"
+        "sys.meta_path.insert(0, _Hide())\n")
+    p = subprocess.run([sys.executable, "-m", "cosim", "engine", "libcosim", str(ssp), "--stop", "0.1"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=60,
+                       env={**os.environ, "PYTHONPATH": f"{shadow}{os.pathsep}{ROOT}"})
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "libcosimpy" in p.stderr and '".[engines]"' in p.stderr and p.stderr.count("\n") == 1
+
+
+IMPOSSIBLE = [
+    ("[plant]\np1 = -3\n", "ROVPlant refuses it: invalid parameters: p1 = -3 must be > 0"),
+    ('[fault]\nthruster = 2\ntype = "stuck"\ntime = 70.0\nvalue = 2000000.0\n', "|fault_value| <= T_max = 3000"),
+    ("[controller]\nT_redundant = 5000\n", "ROVController refuses it: invalid parameters: |T_redundant| = 5000"),
+    ("[experiment]\nstep = 0.05\n", "exceeds h_comm_max = 0.025 s"),
+    ("[plant]\nfault_thruster = 7\n", "[plant] fault_thruster = 7 is outside the range [0, 4] ROVPlant declares"),
+    ('[experiment]\nstop = 50.0\n[fault]\nthruster = 2\ntype = "stuck"\ntime = 70.0\nvalue = 2000.0\n',
+     "[fault] time (70 s) is not before the stop time (50 s)"),
+]
+
+
+@needs_fmus
+@pytest.mark.parametrize("text, reason", IMPOSSIBLE, ids=["p1", "fault_value", "T_redundant", "h_comm_max",
+                                                          "declared_max", "fault_after_stop"])
+def test_validate_and_run_refuse_what_the_fmus_refuse_with_their_reason(tmp_path: Path, text: str,
+                                                                        reason: str) -> None:
+    sc = tmp_path / "bad.toml"
+    sc.write_text(text)
+    v = cli("validate", "--scenario", str(sc), "--fmus", str(BUILD))
+    r = cli("run", "--scenario", str(sc), "--fmus", str(BUILD), "--out", str(tmp_path / "o"), "--no-plots")
+    for p in (v, r):
+        assert p.returncode == 2, p.stdout + p.stderr
+        assert p.stderr.count("\n") == 1 and reason in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert v.stderr == r.stderr            # the same check, the same message
+    assert not (tmp_path / "o").exists()   # refused before anything ran
+
+
+@needs_fmus
+def test_quiet_is_errors_only_and_no_plots_removes_old_figures(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    first = cli("run", "--stop", "2", "--out", str(out), "--fmus", str(BUILD))
+    assert first.returncode == 0 and (out / "fig2_outputs.png").is_file()
+    again = cli("run", "--stop", "2", "--out", str(out), "--fmus", str(BUILD), "--no-plots", "-q")
+    assert again.returncode == 0 and again.stdout == "" and again.stderr == ""
+    assert not list(out.glob("*.png")) and "![" not in (out / "report.md").read_text()
+    assert len(read_csv(out / "results.csv")["time"]) == 201
+
+
+def _campaign(tmp_path: Path, extra: str = "") -> Path:
+    text = (ROOT / "cosim" / "data" / "campaign.toml").read_text()
+    for old, new in (("runs = 200", "runs = 3"), ("horizon = 150.0", "horizon = 1.0"), ("settle = 40.0", "settle = 0.1"),
+                     ('# plant = "build/ROVPlant.fmu"', f'plant = "{BUILD / "ROVPlant.fmu"}"'),
+                     ('# controller = "build/ROVController.fmu"', f'controller = "{BUILD / "ROVController.fmu"}"')):
+        assert old in text
+        text = text.replace(old, new)
+    for old, new in (l.split("=>") for l in extra.splitlines() if l):
+        assert old in text, old
+        text = text.replace(old, new)
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    return f
+
+
+@needs_fmus
+def test_a_campaign_where_every_run_fails_exits_1_and_keeps_the_fmus_reason(tmp_path: Path) -> None:
+    # 50 ms is longer than the controller accepts (h_comm_max 25 ms): every run fails in its first doStep
+    f = _campaign(tmp_path, "step = 0.01 =>step = 0.05 \ntime = [40.0, 100.0]=>time = [0.2, 0.8]")
+    out = tmp_path / "out"
+    p = cli("campaign", str(f), "--out", str(out), "--workers", "1", "--no-progress", "--no-plots")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "rov-cosim campaign: error: all 3 runs failed" in p.stderr and "Traceback" not in p.stderr
+    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(rows) == 3 and all(r["status"] == "error" for r in rows)
+    assert all("exceeds h_comm_max = 0.025 s" in r["error"] for r in rows), rows[0]["error"]
+
+
+@needs_fmus
+def test_campaign_quiet_prints_nothing_and_no_plots_removes_old_ones(tmp_path: Path) -> None:
+    f = _campaign(tmp_path, "time = [40.0, 100.0]=>time = [0.2, 0.8]")
+    out = tmp_path / "out"
+    (out).mkdir()
+    for name in ("confusion.png", "delays.png", "deviation.png"):
+        (out / name).write_bytes(b"an old figure")
+    p = cli("campaign", str(f), "--out", str(out), "--workers", "1", "--no-plots", "-q")
+    assert p.returncode == 0 and p.stdout == "" and p.stderr == "", p.stdout + p.stderr
+    assert not list(out.glob("*.png")) and (out / "summary.json").is_file()
