@@ -321,3 +321,28 @@ def test_campaign_quiet_prints_nothing_and_no_plots_removes_old_ones(tmp_path: P
     p = cli("campaign", str(f), "--out", str(out), "--workers", "1", "--no-plots", "-q")
     assert p.returncode == 0 and p.stdout == "" and p.stderr == "", p.stdout + p.stderr
     assert not list(out.glob("*.png")) and (out / "summary.json").is_file()
+
+
+@needs_fmus
+def test_report_prints_the_tiny_yaw_errors_it_has(paper: Path) -> None:
+    # 6.4e-8 deg used to be printed as "0.000 deg"
+    s = json.loads((paper / "summary.json").read_text())
+    report = (paper / "report.md").read_text()
+    assert f"{s['errors_pre_fault']['phi_deg']:.2e} deg" in report and "0.000 deg" not in report
+
+
+@needs_fmus
+def test_a_stop_option_off_the_step_grid_is_the_options_error() -> None:
+    p = cli("run", "--stop", "10.005", "--out", "never-written", "--no-plots")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert p.stderr.startswith("rov-cosim: error: --stop 10.005: stop - start = 10.005 s is not a whole number "
+                               "of steps of 0.01 s"), p.stderr
+    assert not (ROOT / "never-written").exists()
+
+
+def test_scheduler_without_dask_names_the_install_command(monkeypatch: pytest.MonkeyPatch) -> None:
+    from cosim.executors import DaskExecutor, ExecutorError
+    monkeypatch.setitem(sys.modules, "distributed", None)   # import distributed -> ImportError
+    with pytest.raises(ExecutorError) as err:
+        DaskExecutor("tcp://127.0.0.1:1")
+    assert 'pip install ".[dask]"' in str(err.value) and "rov-ftc-fmu[dask]" not in str(err.value)
