@@ -79,12 +79,14 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
     """
     if plant_factory is None or controller_factory is None:
         plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller)
+        plant_factory = plant_factory or (lambda: FMUComponent(plant_path, PLANT, validate=validate,
+                                                               logging_on=logging_on))
+        controller_factory = controller_factory or (lambda: FMUComponent(ctrl_path, CONTROLLER, validate=validate,
+                                                                         logging_on=logging_on))
     with ExitStack() as stack:
-        p = plant_factory() if plant_factory else FMUComponent(plant_path, PLANT, validate=validate,
-                                                               logging_on=logging_on)
+        p = plant_factory()
         stack.enter_context(p)
-        c = controller_factory() if controller_factory else FMUComponent(ctrl_path, CONTROLLER, validate=validate,
-                                                                         logging_on=logging_on)
+        c = controller_factory()
         stack.enter_context(c)
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
         scenario, step = with_step(scenario, c.default_step, f"the {c.name} FMU's DefaultExperiment")

@@ -79,7 +79,9 @@ def test_fmi2error_mid_run_stops_with_the_time_and_keeps_partial_results(fmus: P
     # after fmi2Error the master stops calling the FMU (no second step, no fmi2Terminate, which the
     # FMI 2.0 state machine forbids in the Error state) but still frees it, once
     events = [ln.split()[0] for ln in calls.read_text().splitlines()]
-    assert events == ["dostep-error", "free"], events
+    assert events[-2:] == ["dostep-error", "free"], events
+    # before it, the scenario check's scratch instance (cosim.validate: one step from t=0) ended cleanly
+    assert events[:-2] in ([], ["terminate", "free"]), events
     with open(out / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     times = [float(r["time"]) for r in rows]
@@ -255,8 +257,13 @@ def test_a_run_stopped_at_its_first_step_writes_its_initial_row_and_the_reason(f
     completed=false, the FMU, the time and the reason, and no verdict on a fault never reached."""
     sc = _paper_with(tmp_path, key, "1e308")
     out = tmp_path / "out"
-    p = cosim("run", "--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu",
-              "--scenario", sc, "--out", out)
+    fmu_args = ["--plant", fmus / "ROVPlant.fmu", "--controller", fmus / "ROVController.fmu", "--scenario", sc]
+    # the check before the run (cosim.validate) lets the FMUs refuse it: exit 2, their reason, nothing written
+    p = cosim("run", *fmu_args, "--out", out)
+    line = assert_clear_failure(p, str(sc), "refuses it")
+    assert p.returncode == 2 and not out.exists(), line
+    # without that check the run itself stops at its first step
+    p = cosim("run", *fmu_args, "--out", out, "--no-validate")
     line = assert_clear_failure(p, f"stopped in {fmu} at t=0 s", "fmi2Error", str(out))
     assert p.returncode == 1, line
     rows = _csv_rows(out / "results.csv")
