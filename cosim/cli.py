@@ -502,8 +502,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter, description=_DESCRIPTION,
         epilog=f"Run '{PROG} <command> --help' for the options of a command.\n\n"
-               "Exit codes: 0 done, 1 the run stopped early (FMU error) or a file is bad, 2 bad usage or an\n"
-               "invalid scenario, 130 interrupted (Ctrl-C; what was recorded is written).")
+               "Exit codes: 0 done, 1 the run stopped early (FMU error), every run of a campaign failed, or a\n"
+               "file is bad, 2 bad usage or an invalid scenario (also one the FMUs refuse), 130 interrupted\n"
+               "(Ctrl-C; what was recorded is written).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for cmd in COMMANDS.values():

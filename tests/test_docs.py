@@ -79,7 +79,9 @@ def fresh_copy(dest: Path) -> Path:
     """The checkout as a clone has it (tracked and new, not ignored, files of the working tree), the
     FMUs bootstrap built, and the project's virtual environment linked in as .venv."""
     p = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                       capture_output=True, text=True, check=True)
+                       capture_output=True, text=True)
+    if p.returncode != 0:  # a copy without .git: what to copy is unknown
+        pytest.skip("not a git checkout (the files a clone has come from git ls-files)")
     for name in filter(None, p.stdout.split("\0")):
         src = ROOT / name
         if src.is_file():

@@ -29,7 +29,9 @@ pytestmark = pytest.mark.skipif(not all((BUILD / f).is_file() for f in SHIPPED),
 
 def _tracked_copy(dest: Path, with_fmus: bool = True) -> Path:
     """The files git tracks (what a fresh clone has), plus (``with_fmus``) the FMUs bootstrap built."""
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True, check=True)
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True)
+    if files.returncode != 0:  # a copy without .git: what to copy is unknown
+        pytest.skip("not a git checkout (the files a clone has come from git ls-files)")
     for name in filter(None, files.stdout.split("\0")):
         src = ROOT / name
         if src.is_file():
