@@ -199,14 +199,13 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
 
 
 def _run(a: argparse.Namespace) -> int:
+    from .master import BACKENDS
     from .run import resolve_fmus, simulate, simulate_ssp_system, write_outputs
     from .scenario import load_scenario
-
-    from .master import BACKENDS
+    from .validate import check_against_fmus, check_fault_time
 
     sc = load_scenario(a.scenario)
     sc = _with_options(sc, exchange=a.exchange, step=a.step, stop=a.stop)
-    from .validate import check_against_fmus, check_fault_time
     note = check_fault_time(sc, stop_from_command_line=a.stop is not None)
     if note:  # --stop cut the run short of the fault on purpose (a quick look): said with -v
         log.info("--stop %g: %s", a.stop, note)
