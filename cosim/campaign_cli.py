@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .campaign import SHIPPED_CAMPAIGN, SHIPPED_CAMPAIGNS, CampaignError, CampaignSpec, load_campaign
-from .campaign_run import ROW_FIELDS, RunTask, default_fmus, run_one
+from .campaign_run import ROW_FIELDS, RunTask, run_one
 
 __all__ = ["ResultLog", "run_campaign", "write_summary", "add_parser", "main", "CampaignAbort"]
 
@@ -101,8 +101,7 @@ def _header(spec: CampaignSpec, plant: Path, controller: Path) -> dict[str, Any]
         try:
             md = load_model_description(path, validate=True)
         except Exception as exc:
-            raise CampaignAbort(f"{path}: {exc}" + (" (build the FMUs: .venv/bin/python fmus/build.py --out build)"
-                                                   if not path.exists() else "")) from None
+            raise CampaignAbort(f"{path}: {exc}") from None
         guids[name] = md.guid
     return {"campaign": spec.to_json(), "fingerprint": spec.fingerprint(),
             "plant": str(plant), "controller": str(controller), "guids": guids}
@@ -136,10 +135,16 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], spec: CampaignSpec,
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     md = summary_markdown(summary, f"Campaign `{spec.name}`: {summary['runs']} runs, seed {spec.seed}")
     (out / "summary.md").write_text(md, encoding="utf-8")
+    for name in CAMPAIGN_FIGURES:  # every PNG in ``out`` belongs to these rows, also with --no-plots
+        (out / name).unlink(missing_ok=True)
     if plots and rows:
         from .campaign_plots import plot_campaign
         plot_campaign(rows, summary, out)
     return summary
+
+
+#: The PNGs :func:`write_summary` draws (cosim.campaign_plots).
+CAMPAIGN_FIGURES = ("confusion.png", "delays.png", "deviation.png")
 
 
 def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: Path,
@@ -151,7 +156,8 @@ def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: 
 def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                  scheduler: Any = None, resume: bool = False, backend: str = "auto",
                  progress: bool = True, plots: bool = True,
-                 plant: Path | None = None, controller: Path | None = None) -> dict[str, Any]:
+                 plant: Path | None = None, controller: Path | None = None,
+                 fmu_dir: Path | None = None) -> dict[str, Any]:
     """Runs the runs of ``spec`` not yet in ``out/runs.jsonl`` and writes the summary.
 
     Raises :class:`CampaignAbort` before anything runs if the output directory holds another
@@ -160,8 +166,12 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     re-raises ``KeyboardInterrupt``.
     """
     from .executors import make_executor
-    d_plant, d_ctrl = default_fmus(spec)
-    plant, controller = plant or d_plant, controller or d_ctrl
+    from .errors import FMUError
+    from .locate import find_fmus
+    try:  # the lookup of every subcommand (cosim.locate): named files, build/, the installed copies
+        plant, controller = find_fmus(fmu_dir, plant or spec.plant, controller or spec.controller)
+    except FMUError as exc:
+        raise CampaignAbort(str(exc)) from None
     out.mkdir(parents=True, exist_ok=True)
     results = ResultLog(out / "runs.jsonl")
     snapshot = out / "fmus"
@@ -203,11 +213,8 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     wall0 = time.perf_counter()
     if todo:
         from tqdm import tqdm
-        executor = make_executor(workers, scheduler)
-        log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
-        bar = tqdm(total=len(todo), unit="run", desc=spec.name,
-                   disable=not (progress and sys.stderr.isatty()),
-                   dynamic_ncols=True)
+        executor: Any = None
+        bar: Any = None
         counts = {"detected": 0, "false_alarms": 0}
 
         def record(row: dict[str, Any]) -> None:
@@ -218,8 +225,14 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
             bar.set_postfix(counts, refresh=False)
             bar.update(1)
 
+        # everything from here on inside the try: a Ctrl-C at any point (the pool's workers are
+        # still starting in the first second) ends with the summary of what is done
         try:
             with results:
+                executor = make_executor(workers, scheduler)
+                log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
+                bar = tqdm(total=len(todo), unit="run", desc=spec.name,
+                           disable=not (progress and sys.stderr.isatty()), dynamic_ncols=True)
                 try:
                     for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
                         record(row)
@@ -228,11 +241,13 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                     log.warning("interrupted: finishing the runs already running (Ctrl-C again to drop them)")
                     for row in executor.drain():
                         record(row)
-        except KeyboardInterrupt as exc:  # the second Ctrl-C
+        except KeyboardInterrupt as exc:  # the second Ctrl-C, or one before the first run was submitted
             interrupted = exc
         finally:
-            executor.close()
-            bar.close()
+            if executor is not None:
+                executor.close()
+            if bar is not None:
+                bar.close()
     rows = [r for i, r in done.items() if i < spec.runs]
     summary = write_summary(out, rows, spec, plots=plots)
     summary["wall_time_s"] = time.perf_counter() - wall0
@@ -274,10 +289,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="continue the campaign in DIR, skipping the runs already recorded")
     p.add_argument("--runs", metavar="N", type=int, default=None,
                    help="override the number of runs in the file (same draws for the runs they share)")
+    p.add_argument("--fmus", metavar="DIR", type=Path, default=None,
+                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: as `run`)")
     p.add_argument("--plant", metavar="FMU", type=Path, default=None,
-                   help="plant FMU (default: simulation.plant of the file, else build/ROVPlant.fmu)")
+                   help="plant FMU (default: simulation.plant of the file, else ROVPlant.fmu found as `run` finds "
+                        "it: build/, else the installed copy)")
     p.add_argument("--controller", metavar="FMU", type=Path, default=None,
-                   help="controller FMU (default: simulation.controller, else build/ROVController.fmu)")
+                   help="controller FMU (default: simulation.controller, else ROVController.fmu as for --plant)")
     p.add_argument("--backend", choices=["auto", "compiled", "python"], default="auto",
                    help="stepping loop: the compiled one when it builds (auto), or Python")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -308,7 +326,8 @@ def command(args: argparse.Namespace) -> int:
         summary = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                                resume=args.resume, backend=args.backend,
                                progress=not (args.no_progress or getattr(args, "quiet", False)),
-                               plots=not args.no_plots, plant=args.plant, controller=args.controller)
+                               plots=not args.no_plots, plant=args.plant, controller=args.controller,
+                               fmu_dir=args.fmus)
     except CampaignError as exc:
         print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
         return 2
@@ -322,9 +341,16 @@ def command(args: argparse.Namespace) -> int:
             print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
             return 2
         raise
+    if summary["runs"] and summary["failed"] == summary["runs"]:
+        first = summary["failed_runs"][0]
+        print(f"rov-cosim campaign: error: all {summary['runs']} runs failed (run {first['index']}: "
+              f"{first['error']}); see {args.out / 'runs.jsonl'}", file=sys.stderr)
+        return 1
+    if getattr(args, "quiet", False):
+        return 0
     print((args.out / "summary.md").read_text(encoding="utf-8"), end="")
     print(f"wrote {args.out}/ (runs.jsonl, runs.csv, summary.json, summary.md"
-          + ("" if args.no_plots else ", confusion.png, delays.png, deviation.png")
+          + ("" if args.no_plots else ", " + ", ".join(CAMPAIGN_FIGURES))
           + f") in {summary['wall_time_s']:.1f} s")
     return 0
 

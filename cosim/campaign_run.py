@@ -365,17 +365,3 @@ def run_one(task: RunTask) -> dict[str, Any]:
     row["wall_time"] = time.perf_counter() - wall0
     row["cpu_time"] = time.process_time() - cpu0
     return row
-
-
-def default_fmus(spec: CampaignSpec, cwd: Path | None = None) -> tuple[Path, Path]:
-    """The campaign's FMUs: from the file, else ``build/`` of the working directory, else of the
-    source checkout this package lives in."""
-    candidates = [(cwd or Path.cwd()) / "build", Path(__file__).resolve().parents[1] / "build"]
-    def pick(given: Path | None, name: str) -> Path:
-        if given is not None:
-            return given
-        for c in candidates:
-            if (c / name).is_file():
-                return (c / name).resolve()
-        return candidates[0] / name
-    return pick(spec.plant, "ROVPlant.fmu"), pick(spec.controller, "ROVController.fmu")

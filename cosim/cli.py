@@ -22,19 +22,24 @@ import argparse
 import importlib
 import logging
 import math
+import signal
 import sys
+import threading
 import time
 import dataclasses
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 from . import __version__
 from .errors import CosimError, FMUError, ScenarioError
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelDescription
+
+    from .scenario import Scenario
 
 __all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
 
@@ -87,8 +92,9 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _fmu_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fmus", metavar="DIR", default="build",
-                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: %(default)s)")
+    p.add_argument("--fmus", metavar="DIR",
+                   help="directory holding ROVPlant.fmu and ROVController.fmu (default: build/ of the working "
+                        "directory, else of the source checkout, else the copies installed with the package)")
     p.add_argument("--plant", metavar="FMU", help="plant FMU (default: DIR/ROVPlant.fmu)")
     p.add_argument("--controller", metavar="FMU", help="controller FMU (default: DIR/ROVController.fmu)")
 
@@ -133,6 +139,35 @@ class _Progress:
             self.bar.close()
 
 
+@contextmanager
+def _sigint_deferred() -> Iterator[Callable[[], bool]]:
+    """While the outputs are written, the first Ctrl-C only asks the writer to wrap up (it polls
+    the returned callable); a second one raises KeyboardInterrupt as usual.
+
+    A KeyboardInterrupt raised at a random point of the output phase could leave a CSV cut
+    mid-row with no marker, or be swallowed as "Exception ignored in ..." when it lands in a
+    finalizer of matplotlib's, and the run would exit 0: a flag cannot be lost. A SIGINT that is
+    ignored (a background job of a non-interactive shell) stays ignored.
+    """
+    count = [0]
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
+        yield lambda: False
+        return
+
+    def on_sigint(signum: int, frame: object) -> None:
+        count[0] += 1
+        if count[0] > 1:
+            raise KeyboardInterrupt
+        log.warning("interrupted: finishing the file being written (Ctrl-C again to stop at once)")
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield lambda: count[0] > 0
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _num(v: float | None, spec: str) -> str:
     """A summary figure; None is one that could not be computed (not finite, or an empty window)."""
     return "n/a" if v is None else format(v, spec)
@@ -156,7 +191,8 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
     p.add_argument("--record-every", type=int, metavar="K", help="keep every K-th communication point (default: "
                    "the scenario's record_every / record_interval, else all); long missions need it")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--no-validate", action="store_true", help="skip fmpy's static validation of the FMUs")
+    p.add_argument("--no-validate", action="store_true", help="skip the checks before the run: fmpy's static "
+                   "validation of the FMUs and the scenario's values against the FMUs (as `validate` does)")
     p.add_argument("--backend", default="auto", metavar="NAME",
                    help="stepping loop: auto (default: the compiled loop of cosim.fastloop where a C compiler "
                    "is there, else python), compiled, or python; all give bit-identical results")
@@ -168,15 +204,18 @@ def _configure_run(p: argparse.ArgumentParser) -> Runner:
 
 
 def _run(a: argparse.Namespace) -> int:
-    from .run import simulate, simulate_ssp_system, write_outputs
-    from .scenario import load_scenario
-
     from .master import BACKENDS
+    from .run import resolve_fmus, simulate, simulate_ssp_system, write_outputs
+    from .scenario import load_scenario
+    from .validate import check_against_fmus, check_fault_time
 
     sc = load_scenario(a.scenario)
     if a.record_every is not None:   # replaces the file's recording interval, whichever way it is given
         sc = dataclasses.replace(sc, record_interval=None)
-    sc = sc.with_overrides(exchange=a.exchange, step=a.step, stop=a.stop, record_every=a.record_every)
+    sc = _with_options(sc, exchange=a.exchange, step=a.step, stop=a.stop, record_every=a.record_every)
+    note = check_fault_time(sc, stop_from_command_line=a.stop is not None)
+    if note:  # --stop cut the run short of the fault on purpose (a quick look): said with -v
+        log.info("--stop %g: %s", a.stop, note)
     if a.backend not in BACKENDS:
         try:
             importlib.import_module("cosim.fastloop")  # registers "compiled"
@@ -191,15 +230,33 @@ def _run(a: argparse.Namespace) -> int:
             result = simulate_ssp_system(a.ssp, sc, validate=not a.no_validate, progress=bar, backend=a.backend,
                                          logging_on=a.debug_logging)
         else:
-            result = simulate(sc, a.plant, a.controller, fmu_dir=a.fmus, validate=not a.no_validate, progress=bar,
+            plant, controller = resolve_fmus(a.fmus, a.plant, a.controller, a.fmi)
+            try:
+                if not a.no_validate and a.fmi == 2:   # (the FMI 3.0 pair is the same model, checked as 2.0)
+                    check_against_fmus(sc, plant, controller)   # the check `validate` makes: both agree
+            except ScenarioError as exc:  # e.g. --stop 10.005 against the FMU's 10 ms step
+                given = {k: v for k, v in (("step", a.step), ("stop", a.stop)) if v is not None}
+                raise _option_error(exc, given, sc) from None
+            result = simulate(sc, plant, controller, validate=not a.no_validate, progress=bar,
                               backend=a.backend, logging_on=a.debug_logging, fmi=a.fmi)
     finally:
         bar.close()
-    outputs = write_outputs(result, sc, out, plots=not a.no_plots)
+    with _sigint_deferred() as stop_requested:
+        log.info("writing outputs to %s", out)
+        outputs = write_outputs(result, sc, out, plots=not a.no_plots, stop_requested=stop_requested)
     s = outputs.summary_data
     if not result.completed:
         print(f"{PROG}: {result.stop_message()}; partial results written to {out}", file=sys.stderr)
-        return EXIT_INTERRUPTED if result.interrupted else EXIT_STOPPED
+        return EXIT_INTERRUPTED if result.interrupted or outputs.interrupted else EXIT_STOPPED
+    if outputs.interrupted:
+        o = s["outputs"]
+        what = ("results.csv complete" if o["csv_complete"] else
+                f"results.csv partial ({o['csv_rows']} of {len(result.time)} rows, marked by its last line)")
+        print(f"{PROG}: interrupted while writing the outputs: {what}, {len(o['figures'])} of 4 figures; "
+              f"summary.json and report.md written to {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if a.quiet:
+        return EXIT_OK
     det, iso = s["detection"], s["isolation"]
     pre = s["errors_pre_fault"]
     lines = [f"{sc.name}: {s['stop_reason']} in {s['wall_time_s']:.2f} s wall ({s['us_per_step']:.2f} us/step), "
@@ -216,6 +273,28 @@ def _run(a: argparse.Namespace) -> int:
     lines.append(f"  peak thrust {_num(s['peak_thrust_N'], '.0f')} N; results in {out}/ (report.md)")
     print("\n".join(lines))
     return EXIT_OK
+
+
+def _with_options(sc: Scenario, **options: Any) -> Scenario:
+    """The scenario with --step/--stop/--exchange applied; a refused value is the option's error,
+    not the scenario file's (which is fine)."""
+    given = {k: v for k, v in options.items() if v is not None}
+    try:
+        return sc.with_overrides(**given)
+    except ScenarioError as exc:
+        raise _option_error(exc, given, sc) from None
+
+
+def _option_error(exc: ScenarioError, given: dict[str, Any], sc: Scenario) -> ScenarioError:
+    """An [experiment] error that --step/--stop caused, named after the options."""
+    text = str(exc)
+    if not given or "[experiment] " not in text:
+        return exc
+    opts = " ".join(f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}" for k, v in given.items())
+    head, what = text.split("[experiment] ", 1)   # head: "scenario FILE (where the step came from): "
+    origin = head[head.find("(") + 1:head.rfind(")")] if "(" in head else ""
+    note = f"; {origin}" if origin and origin != "command line" else ""
+    return ScenarioError(f"{opts}: {what} (scenario {sc.source}{note})")
 
 
 # ---------------------------------------------------------------------- validate
@@ -237,9 +316,12 @@ def _validate(a: argparse.Namespace) -> int:
     from .scenario import load_scenario
     from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
+    from .validate import check_against_fmus, check_fault_time
+
     sc = load_scenario(a.scenario)
-    print(f"scenario {sc.source}: ok")
+    check_fault_time(sc)
     if a.no_fmus:
+        print(f"scenario {sc.source}: ok (not checked against the FMUs)")
         return EXIT_OK
     pp, cp = resolve_fmus(a.fmus, a.plant, a.controller)
     with FMUComponent(pp, PLANT) as p, FMUComponent(cp, CONTROLLER) as c:
@@ -250,8 +332,11 @@ def _validate(a: argparse.Namespace) -> int:
                     raise FMUError(comps[inst].name, "interface check", detail=f"{var} must be an {want}")
         check_overrides(sc, comps)
         with_step(sc, c.default_step, f"the {c.name} FMU's DefaultExperiment")  # the horizon in the steps run takes
-        print(f"{pp}: ok ({len(p.variable_names)} variables)")
-        print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
+    # the values and the step against the FMUs' declared ranges and their own checks, as `run` does
+    h = check_against_fmus(sc, pp, cp)
+    print(f"scenario {sc.source}: ok (accepted by both FMUs at a step of {h:g} s)")
+    print(f"{pp}: ok ({len(p.variable_names)} variables)")
+    print(f"{cp}: ok ({len(c.variable_names)} variables, default step {c.default_step})")
     if a.ssp:
         from .ssp import read_ssp
         spec = read_ssp(a.ssp)
@@ -317,8 +402,13 @@ def _engine(a: argparse.Namespace) -> int:
     cols = run_engine(a.engine, a.ssp, a.stop, a.step, DEFAULT_RECORD, csv_out=a.output)
     t_det = cols.get("controller.t_detect")
     iso = cols.get("controller.fault_thruster")
-    print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}"
-          + (f"; t_detect {t_det[-1]:g} s, isolated T{int(iso[-1])}" if t_det is not None and iso is not None else ""))
+    fdi = ""
+    if t_det is not None and iso is not None:
+        # the controller's outputs: t_detect is -1 and fault_thruster 0 until they happen
+        fdi = (f"; detected at {t_det[-1]:g} s" if t_det[-1] >= 0 else "; no fault detected")
+        fdi += f", isolated T{int(iso[-1])}" if iso[-1] > 0 else (", nothing isolated" if t_det[-1] >= 0 else "")
+    if not a.quiet:
+        print(f"{a.engine}: {len(cols['time'])} steps to t={cols['time'][-1]:g} s -> {a.output}{fdi}")
     return EXIT_OK
 
 
@@ -327,14 +417,16 @@ def _engine(a: argparse.Namespace) -> int:
          description="Print the variables (name, causality, variability, type, start, unit) of FMUs, or the "
                      "components, connections and parameter values of an SSP archive.")
 def _configure_info(p: argparse.ArgumentParser) -> Runner:
-    p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs in build/)")
+    p.add_argument("files", nargs="*", metavar="FILE", help="FMU or SSP files (default: both FMUs, found as "
+                   "`run` finds them: build/, else the installed copies)")
     p.add_argument("--markdown", action="store_true", help="FMU variables as a Markdown table (for documentation)")
     return _info
 
 
 def _info(a: argparse.Namespace) -> int:
     from .fmu import load_model_description
-    files = a.files or ["build/ROVPlant.fmu", "build/ROVController.fmu"]
+    from .locate import find_fmus
+    files = a.files or [str(f) for f in find_fmus()]
     for f in files:
         if f.endswith(".ssp"):
             from .ssp import read_ssp
@@ -416,8 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter, description=_DESCRIPTION,
         epilog=f"Run '{PROG} <command> --help' for the options of a command.\n\n"
-               "Exit codes: 0 done, 1 the run stopped early (FMU error) or a file is bad, 2 bad usage or an\n"
-               "invalid scenario, 130 interrupted (Ctrl-C; what was recorded is written).")
+               "Exit codes: 0 done, 1 the run stopped early (FMU error), every run of a campaign failed, or a\n"
+               "file is bad, 2 bad usage or an invalid scenario (also one the FMUs refuse), 130 interrupted\n"
+               "(Ctrl-C; what was recorded is written).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for cmd in COMMANDS.values():

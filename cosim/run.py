@@ -18,8 +18,9 @@ from .component import Component
 from .errors import ScenarioError, SystemDescriptionError
 from .fmu import FMUComponent
 from .fmu3 import FMU3Component
+from .locate import find_fmus
 from .master import Master, RunResult
-from .results import summarize, write_csv, write_summary
+from .results import summarize, write_csv_rows, write_summary
 from .scenario import Scenario
 from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
@@ -31,11 +32,11 @@ DEFAULT_STEP = 0.01  # used only if neither the scenario nor the controller FMU 
 _INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
 
-def resolve_fmus(fmu_dir: str | Path = "build", plant: str | Path | None = None,
+def resolve_fmus(fmu_dir: str | Path | None = None, plant: str | Path | None = None,
                  controller: str | Path | None = None, fmi: int = 2) -> tuple[Path, Path]:
-    """The FMU files: given ones, else DIR/<Model>.fmu (FMI 2.0) or DIR/fmi3/<Model>.fmu (FMI 3.0)."""
-    d = Path(fmu_dir) if fmi == 2 else Path(fmu_dir) / "fmi3"
-    return (Path(plant) if plant else d / "ROVPlant.fmu", Path(controller) if controller else d / "ROVController.fmu")
+    """(plant, controller) FMU paths by the one lookup of :func:`cosim.locate.find_fmus`; for FMI 3.0
+    the FMUs of a directory are those of its fmi3/ folder."""
+    return find_fmus(fmu_dir, plant, controller, fmi=fmi)
 
 
 def with_step(scenario: Scenario, step: float | None, source: str) -> tuple[Scenario, float]:
@@ -77,7 +78,7 @@ def check_overrides(scenario: Scenario, comps: dict[str, Component]) -> None:
 
 
 def simulate(scenario: Scenario, plant: str | Path | None = None, controller: str | Path | None = None, *,
-             fmu_dir: str | Path = "build",
+             fmu_dir: str | Path | None = None,
              plant_factory: Callable[[], Component] | None = None,
              controller_factory: Callable[[], Component] | None = None,
              validate: bool = True, progress: Callable[[int, int], None] | None = None,
@@ -90,14 +91,17 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
     """
     if fmi not in (2, 3):
         raise ScenarioError(f"fmi = {fmi!r}: the FMUs are FMI 2 or 3")
-    plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller, fmi)
     fmu_class = FMUComponent if fmi == 2 else FMU3Component
+    if plant_factory is None or controller_factory is None:
+        plant_path, ctrl_path = resolve_fmus(fmu_dir, plant, controller, fmi)
+        plant_factory = plant_factory or (lambda: fmu_class(plant_path, PLANT, validate=validate,
+                                                            logging_on=logging_on))
+        controller_factory = controller_factory or (lambda: fmu_class(ctrl_path, CONTROLLER, validate=validate,
+                                                                      logging_on=logging_on))
     with ExitStack() as stack:
-        p = plant_factory() if plant_factory else fmu_class(plant_path, PLANT, validate=validate,
-                                                            logging_on=logging_on)
+        p = plant_factory()
         stack.enter_context(p)
-        c = controller_factory() if controller_factory else fmu_class(ctrl_path, CONTROLLER, validate=validate,
-                                                                      logging_on=logging_on)
+        c = controller_factory()
         stack.enter_context(c)
         check_overrides(scenario, {PLANT: p, CONTROLLER: c})
         scenario, step = with_step(scenario, c.default_step, f"the {c.name} FMU's DefaultExperiment")
@@ -124,28 +128,63 @@ class Outputs:
     report: Path
     figures: list[Path]
     summary_data: dict[str, Any]
+    csv_rows: int = 0
+    interrupted: bool = False  # a stop was requested while writing: the CSV may be partial, figures missing
 
 
 def write_outputs(result: RunResult, scenario: Scenario, out_dir: str | Path, plots: bool = True,
-                  extra: dict[str, Any] | None = None) -> Outputs:
-    """results.csv, summary.json, fig2..fig5 PNGs and report.md in ``out_dir`` (created)."""
-    from .plots import plot_all
+                  extra: dict[str, Any] | None = None,
+                  stop_requested: Callable[[], bool] | None = None) -> Outputs:
+    """results.csv, summary.json, fig2..fig5 PNGs and report.md in ``out_dir`` (created).
+
+    The figures of an earlier run in ``out_dir`` are removed first (also with ``plots=False``), so
+    that every PNG there belongs to these results. ``stop_requested`` (Ctrl-C while writing, see the
+    CLI) is polled between pieces of work: once it returns True the CSV ends with its
+    :data:`~cosim.results.PARTIAL_MARK` line, no further figure is drawn, and summary.json and
+    report.md are still written, saying what was written (``summary["outputs"]``).
+    """
+    from .plots import FIGURES
     from .report import write_report
 
+    stop = stop_requested or (lambda: False)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    csv = write_csv(result, out / "results.csv")
     if result.supervision.get("waypoints"):   # when each waypoint became the set point, when it was reached
         extra = {**(extra or {}), "mission": result.supervision}
+    for name in FIGURES:
+        (out / name).unlink(missing_ok=True)
     summary = summarize(result, scenario, extra)
+    n_rows = len(result.time)
+    state: dict[str, Any] = {"csv": "results.csv", "csv_rows": 0, "csv_complete": False, "figures": [],
+                             "interrupted": False}
+    summary["outputs"] = state
+    csv, js = out / "results.csv", out / "summary.json"
+    # summary and report first: they take milliseconds and say what happened even if writing the
+    # rest (90 % of a paper run's wall time) is cut short
+    write_summary(summary, js)
+    write_report(summary, out, [])
     figs: list[Path] = []
-    if plots and len(result.time) > 1:
-        figs = plot_all(result.time, result.columns, out, scenario.set_point,
-                        scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
-                        title=scenario.name)
-    js = write_summary(summary, out / "summary.json")
+    try:
+        state["csv_rows"] = write_csv_rows(result, csv, stop)
+        state["csv_complete"] = state["csv_rows"] == n_rows
+        if plots and len(result.time) > 1 and not stop():
+            log.info("drawing the figures")
+            figs = _plot(result, scenario, summary, out)
+    except KeyboardInterrupt:  # a second Ctrl-C: stop drawing, keep what is written
+        log.warning("interrupted again while writing outputs: skipping what is left")
+        state["interrupted"] = True
+    state["figures"] = [f.name for f in figs]
+    state["interrupted"] = bool(state["interrupted"] or stop())
+    write_summary(summary, js)
     rep = write_report(summary, out, figs)
-    return Outputs(csv, js, rep, figs, summary)
+    return Outputs(csv, js, rep, figs, summary, state["csv_rows"], state["interrupted"])
+
+
+def _plot(result: RunResult, scenario: Scenario, summary: dict[str, Any], out: Path) -> list[Path]:
+    from .plots import plot_all
+    return plot_all(result.time, result.columns, out, scenario.set_point,
+                    scenario.fault.time if scenario.fault.active else None, summary["detection"]["time_s"],
+                    title=scenario.name)
 
 
 def _fmu_class(fmu: Path) -> type[FMUComponent] | type[FMU3Component]:
