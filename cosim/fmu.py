@@ -104,7 +104,44 @@ class _Var:
     start: str | None
 
 
-class FMUComponent(Component):
+class VariableTable:
+    """The variable lookups both FMI generations' components answer from their ``_vars`` table
+    (name -> :class:`_Var`, read from modelDescription.xml)."""
+
+    name: str
+    _vars: dict[str, _Var]
+
+    def variable(self, name: str) -> _Var:
+        try:
+            return self._vars[name]
+        except KeyError:
+            raise FMUError(self.name, "variable lookup", detail=f"no variable named {name!r}") from None
+
+    def has_variable(self, name: str) -> bool:
+        return name in self._vars
+
+    def kind(self, name: str) -> Kind:
+        return self.variable(name).kind
+
+    def causality(self, name: str) -> str:
+        return self.variable(name).causality
+
+    @property
+    def variable_names(self) -> list[str]:
+        return list(self._vars)
+
+    def start_value(self, name: str) -> float | int | bool | None:
+        v = self.variable(name)
+        if v.start is None:
+            return None
+        if v.kind == "Real":
+            return float(v.start)
+        if v.kind == "Boolean":
+            return str(v.start).lower() in ("true", "1")
+        return int(v.start)
+
+
+class FMUComponent(VariableTable, Component):
     """An instance of an FMI 2.0 CS FMU, addressed by variable names.
 
     Use as a context manager or call :meth:`close`: the instance is terminated (if it got that far
@@ -255,36 +292,6 @@ class FMUComponent(Component):
                 self.log.debug("could not unload %s", self.path)
             self._slave = None
             self._cleanup_files()
-
-    # ------------------------------------------------------------------ variables
-    def variable(self, name: str) -> _Var:
-        try:
-            return self._vars[name]
-        except KeyError:
-            raise FMUError(self.name, "variable lookup", detail=f"no variable named {name!r}") from None
-
-    def has_variable(self, name: str) -> bool:
-        return name in self._vars
-
-    def kind(self, name: str) -> Kind:
-        return self.variable(name).kind
-
-    def causality(self, name: str) -> str:
-        return self.variable(name).causality
-
-    @property
-    def variable_names(self) -> list[str]:
-        return list(self._vars)
-
-    def start_value(self, name: str) -> float | int | bool | None:
-        v = self.variable(name)
-        if v.start is None:
-            return None
-        if v.kind == "Real":
-            return float(v.start)
-        if v.kind == "Boolean":
-            return v.start in ("true", "1")
-        return int(v.start)
 
     def set_value(self, name: str, value: float | int | bool) -> None:
         v = self.variable(name)

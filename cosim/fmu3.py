@@ -25,7 +25,7 @@ from fmpy.validation import validate_fmu
 
 from .component import Component, Kind, StepFn, TransferFn
 from .errors import FMUError
-from .fmu import FMU_LOG, _proto, _Var
+from .fmu import FMU_LOG, VariableTable, _proto, _Var
 
 __all__ = ["FMU3Component", "load_model_description3"]
 
@@ -65,7 +65,7 @@ def load_model_description3(path: str | Path, validate: bool = True) -> ModelDes
     return md
 
 
-class FMU3Component(Component):
+class FMU3Component(VariableTable, Component):
     """An instance of an FMI 3.0 CS FMU, addressed by variable names (context manager or :meth:`close`)."""
 
     def __init__(self, path: str | Path, instance_name: str | None = None, validate: bool = True,
@@ -191,36 +191,6 @@ class FMU3Component(Component):
                 self.log.debug("could not unload %s", self.path)
             self._slave = None
             self._cleanup_files()
-
-    # ------------------------------------------------------------------ variables
-    def variable(self, name: str) -> _Var:
-        try:
-            return self._vars[name]
-        except KeyError:
-            raise FMUError(self.name, "variable lookup", detail=f"no variable named {name!r}") from None
-
-    def has_variable(self, name: str) -> bool:
-        return name in self._vars
-
-    def kind(self, name: str) -> Kind:
-        return self.variable(name).kind
-
-    def causality(self, name: str) -> str:
-        return self.variable(name).causality
-
-    @property
-    def variable_names(self) -> list[str]:
-        return list(self._vars)
-
-    def start_value(self, name: str) -> float | int | bool | None:
-        v = self.variable(name)
-        if v.start is None:
-            return None
-        if v.kind == "Real":
-            return float(v.start)
-        if v.kind == "Boolean":
-            return str(v.start).lower() in ("true", "1")
-        return int(v.start)
 
     @staticmethod
     def _ctype(kind: Kind) -> type:
