@@ -83,8 +83,9 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->rho_obs[1] = 1.0;
     par->rho_obs[2] = 3.0;
     par->rho_alarm = 1.0;
-    /* README "Estimation": at the design point these give a disturbance estimate with a 50 %
-     * step response in 0.29 s (x, y) and 0.09 s (yaw) and noise of 128 N / 57 N thrust units */
+    /* README "Estimation" (scripts/kf_design.py): at the design point these give a disturbance
+     * estimate with a 50 % step response in 0.39 s (x, y) and 0.18 s (yaw) and noise of 333 N /
+     * 57 N in thrust units of the residual */
     par->q_dist[0] = 0.1;
     par->q_dist[1] = 0.1;
     par->q_dist[2] = 0.1;
