@@ -52,6 +52,7 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 PLANT_OUT = ["x", "y", "phi"]
+PLANT_MEAS = ["x_meas", "y_meas", "phi_meas"]   # what the plant hands the controller (= x, y, phi, sensor off)
 CTRL_OUT = ["T1", "T2", "T3", "T4"]
 
 
@@ -87,8 +88,9 @@ def build_cloop(cache: Path) -> Path:
     return exe
 
 
-def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
-           work: Path) -> tuple[float, tuple[float, ...]]:
+def write_cloop_spec(plant: Path, ctrl: Path, work: Path) -> Path:
+    """The spec file of benchmarks/cloop.c for the ROV pair: both FMUs unpacked under work, the
+    plant's measured outputs to the controller, its thrusts back, Gauss-Seidel controller first."""
     lines = []
     mds = []
     for k, fmu in enumerate((plant, ctrl)):
@@ -99,7 +101,7 @@ def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: in
         lines.append(f"fmu {so} {mid} {md.guid} {(d / 'resources').as_uri()}")
         mds.append(md)
     pmd, cmd_ = mds
-    for src_vr, dst_vr in zip(vrs(pmd, PLANT_OUT), vrs(cmd_, PLANT_OUT)):
+    for src_vr, dst_vr in zip(vrs(pmd, PLANT_MEAS), vrs(cmd_, PLANT_OUT)):
         lines.append(f"conn 0 {src_vr} 1 {dst_vr}")
     for src_vr, dst_vr in zip(vrs(cmd_, CTRL_OUT), vrs(pmd, CTRL_OUT)):
         lines.append(f"conn 1 {src_vr} 0 {dst_vr}")
@@ -107,6 +109,12 @@ def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: in
     lines.append("order 1 0")  # Gauss-Seidel: controller on the fresh measurement, then plant
     spec = work / "cloop.spec"
     spec.write_text("\n".join(lines) + "\n")
+    return spec
+
+
+def c_loop(exe: Path, plant: Path, ctrl: Path, h: float, steps: int, repeats: int,
+           work: Path) -> tuple[float, tuple[float, ...]]:
+    spec = write_cloop_spec(plant, ctrl, work)
     out = subprocess.run([str(exe), str(spec), repr(h), str(steps), str(repeats)],
                          capture_output=True, text=True, check=True)
     fields = dict(kv.split("=") for kv in out.stdout.split())
@@ -163,7 +171,7 @@ def naive_fmpy(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> t
     for _ in range(repeats):
         p, pmd, pd = _slave(plant, "plant")
         c, cmd_, cd = _slave(ctrl, "controller")
-        p_out, c_in = vrs(pmd, PLANT_OUT), vrs(cmd_, PLANT_OUT)
+        p_out, c_in = vrs(pmd, PLANT_MEAS), vrs(cmd_, PLANT_OUT)
         c_out, p_in = vrs(cmd_, CTRL_OUT), vrs(pmd, CTRL_OUT)
         p.enterInitializationMode()
         c.enterInitializationMode()
@@ -237,7 +245,7 @@ def libcosim(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> flo
     pmd, cmd_ = read_model_description(str(plant)), read_model_description(str(ctrl))
     code = LIBCOSIM_CHILD.format(cpu=cpu_pin(), plant=str(plant), ctrl=str(ctrl),
                                  h_ns=int(round(h * 1e9)), steps=steps, repeats=repeats,
-                                 p_out=vrs(pmd, PLANT_OUT), c_in=vrs(cmd_, PLANT_OUT),
+                                 p_out=vrs(pmd, PLANT_MEAS), c_in=vrs(cmd_, PLANT_OUT),
                                  c_out=vrs(cmd_, CTRL_OUT), p_in=vrs(pmd, CTRL_OUT))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
     if proc.returncode != 0:
