@@ -252,8 +252,8 @@ def libcosim(plant: Path, ctrl: Path, h: float, steps: int, repeats: int) -> flo
 def campaign_throughput(plant: Path, ctrl: Path, runs: int, workers: int) -> tuple[float, float, float]:
     """runs/s for ``runs`` runs of the shipped campaign on a warmed-up pool of ``workers``."""
     from cosim.campaign import SHIPPED_CAMPAIGN, load_campaign
-    from cosim.campaign_run import RunTask, run_one
-    from cosim.executors import LocalExecutor
+    from cosim.campaign.case import RunTask, run_one
+    from cosim.campaign.executors import LocalExecutor
     spec = load_campaign(SHIPPED_CAMPAIGN)
     tasks = [RunTask(spec, i, str(plant), str(ctrl)) for i in range(runs)]
     with LocalExecutor(workers) as ex:
@@ -280,7 +280,7 @@ def machine_parallelism(repeats: int) -> float:
     """Speed-up a pure CPU-bound task gets from 2 processes: what the machine gives (other load,
     shared or hyper-threaded vCPUs), against which the campaign speed-up is judged.  Best of
     ``repeats``, interleaved, as for the campaign."""
-    from cosim.executors import LocalExecutor
+    from cosim.campaign.executors import LocalExecutor
     serial = parallel = float("inf")
     with LocalExecutor(2) as ex:
         ex.warm_up()

@@ -1,16 +1,17 @@
 """``rov-cosim``: command line of the co-simulation master (also ``python -m cosim``).
 
-Subcommands are registered in :data:`COMMANDS` with :func:`command`; other modules add theirs
-the same way and are imported by :func:`main` if they exist (see :data:`PLUGIN_MODULES`), or
-through the ``rov_cosim.commands`` entry-point group::
+Subcommands are registered in :data:`COMMANDS` with :func:`command`, all of this package's here
+(``campaign`` lives in :mod:`cosim.campaign.cli`, imported when its parser is built: this module
+imports the subcommands, never the reverse).  Other packages add theirs the same way, imported by
+:func:`main` if listed in :data:`PLUGIN_MODULES` or through the ``rov_cosim.commands`` entry-point group::
 
-    # cosim/campaign.py
+    # mypackage/commands.py
     from cosim.cli import command
 
     @command("campaign", help="Monte Carlo fault campaign", description="...")
     def configure(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
         p.add_argument(...)
-        return run_campaign          # called with the parsed arguments; returns the exit code
+        return run_mine              # called with the parsed arguments; returns the exit code
 
 Exit codes: 0 success, 1 the run stopped early (FMU error), 2 bad usage or an invalid scenario,
 130 interrupted (Ctrl-C). Errors are one line on stderr, no traceback (``-vv`` shows it).
@@ -44,7 +45,7 @@ if TYPE_CHECKING:
 __all__ = ["main", "command", "COMMANDS", "Command", "PLUGIN_MODULES", "add_common_arguments", "setup_logging"]
 
 PROG = "rov-cosim"
-PLUGIN_MODULES: tuple[str, ...] = ("cosim.campaign_cli", "cosim.campaign")
+PLUGIN_MODULES: tuple[str, ...] = ()
 EXIT_OK, EXIT_STOPPED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 Runner = Callable[[argparse.Namespace], int]
@@ -466,6 +467,18 @@ def _markdown_table(md: ModelDescription) -> str:
         rows.append(f"| `{v.name}` | {v.causality} | {v.variability} | {v.type} | {v.start if v.start is not None else ''} "
                     f"| {unit} | {desc} |")
     return "\n".join(rows) + "\n"
+
+
+@command("campaign", help="run a Monte Carlo fault campaign and write FDI statistics",
+         description="Run a Monte Carlo fault campaign (TOML file with a seed) over "
+                     "ROVPlant.fmu + ROVController.fmu; append one row per run to "
+                     "DIR/runs.jsonl and write summary.json, summary.md and plots.")
+def _configure_campaign(p: argparse.ArgumentParser) -> Runner:
+    from .campaign import cli as campaign_cli
+    p.epilog = campaign_cli.EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    campaign_cli.add_arguments(p)
+    return campaign_cli.command
 
 
 # ---------------------------------------------------------------------- main

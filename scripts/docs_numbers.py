@@ -164,7 +164,7 @@ def campaign_data() -> tuple[dict[str, Any], list[dict[str, Any]]]:
 
 
 def render_campaign_doc() -> str:
-    from cosim.campaign_stats import summary_markdown
+    from cosim.campaign.stats import summary_markdown
     s, rows = campaign_data()
     md = summary_markdown(s).split("\n", 2)[2]   # without its "### title" line
     md = "".join(line for line in md.splitlines(True) if not line.startswith("Missed faults"))  # said below
@@ -234,12 +234,12 @@ def spot_check_campaign() -> list[str]:
     """Re-run a few stored runs of the shipped campaign (the first ones, the worst and the missed):
     the stored results must be those of the FMUs built now."""
     from cosim.campaign import SHIPPED_CAMPAIGN, load_campaign
-    from cosim.campaign_run import RunTask, run_one
+    from cosim.campaign.case import RunTask, run_one
     s, rows = campaign_data()
     by = {r["index"]: r for r in rows}
     spec = load_campaign(SHIPPED_CAMPAIGN)
     picks = sorted({*SPOT_RUNS, s["worst_position_deviation_m"]["run"], *(m["index"] for m in s["missed_runs"])})
-    from cosim.campaign_stats import summarize
+    from cosim.campaign.stats import summarize
     again = summarize(rows, s.get("campaign"))
     again.pop("run_wall_time_s", None)
     problems = [] if json.loads(json.dumps(again)) == s else \

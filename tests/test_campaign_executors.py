@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from cosim.executors import DaskExecutor, ExecutorError, LocalExecutor, make_executor
+from cosim.campaign.executors import DaskExecutor, ExecutorError, LocalExecutor, make_executor
 
 
 def square_and_pid(x: int) -> tuple[int, int, int]:

@@ -18,8 +18,8 @@ from fmi_support import private_fmu_copies
 
 from cosim.campaign import (DESIGN_CAMPAIGN, NOMINAL, REALISTIC_CAMPAIGN, SHIPPED_CAMPAIGN, CampaignError,
                             draw_run, load_campaign, parse_campaign)
-from cosim.campaign_run import reduce_family_run
-from cosim.campaign_stats import family_stats, summarize, summary_markdown
+from cosim.campaign.case import reduce_family_run
+from cosim.campaign.stats import family_stats, summarize, summary_markdown
 from cosim.master import RunResult
 from cosim.system import CONTROLLER, PLANT
 
@@ -365,7 +365,7 @@ def test_design_conditions_run_at_every_step_and_noise_level(fmus) -> None:
     campaign, in every family: each completes with its row filled in, or - a noisy run on a plant
     without the sensor model - is an error row saying so, never a silently noise-free run."""
     from cosim.campaign import Conditions
-    from cosim.campaign_run import RunTask, run_one
+    from cosim.campaign.case import RunTask, run_one
     spec = load_campaign(DESIGN_CAMPAIGN)
     short = tuple(replace(f, conditions=replace(f.conditions, horizon=12.0, fault_time=(1.0, 6.0), settle=6.0,
                                                  change_time=(2.0, 5.0), ramp=(1.0, 3.0), hold=(0.5, 1.0),

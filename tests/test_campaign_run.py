@@ -17,7 +17,7 @@ from fmi_support import private_fmu_copies
 from proc_support import ctrl_c, popen_interruptible
 
 from cosim.campaign import SHIPPED_CAMPAIGN, draw_run, load_campaign
-from cosim.campaign_cli import CampaignAbort, run_campaign
+from cosim.campaign.runner import CampaignAbort, run_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 

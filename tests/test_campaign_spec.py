@@ -100,7 +100,7 @@ def test_invalid_campaign_gives_one_line_naming_the_key(edit, message) -> None:
 def test_cli_rejects_a_bad_campaign_file_with_exit_2_and_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(SHIPPED_CAMPAIGN.read_text().replace("runs = 200", "runs = -3"))
-    proc = subprocess.run([sys.executable, "-m", "cosim.campaign_cli", str(bad), "--out",
+    proc = subprocess.run([sys.executable, "-m", "cosim.campaign", str(bad), "--out",
                            str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

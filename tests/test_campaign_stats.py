@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from cosim.campaign_stats import summarize, summary_markdown
+from cosim.campaign.stats import summarize, summary_markdown
 
 
 def row(index: int, thruster: int, kind: str, *, detected: bool = False, false_alarm: bool = False,

@@ -345,7 +345,7 @@ def test_a_stop_option_off_the_step_grid_is_the_options_error() -> None:
 
 
 def test_scheduler_without_dask_names_the_install_command(monkeypatch: pytest.MonkeyPatch) -> None:
-    from cosim.executors import DaskExecutor, ExecutorError
+    from cosim.campaign.executors import DaskExecutor, ExecutorError
     monkeypatch.setitem(sys.modules, "distributed", None)   # import distributed -> ImportError
     with pytest.raises(ExecutorError) as err:
         DaskExecutor("tcp://127.0.0.1:1")

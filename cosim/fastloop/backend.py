@@ -7,7 +7,7 @@ import logging
 from functools import lru_cache
 from pathlib import Path
 
-from ..master import PythonBackend, StepOutcome, StepPlan, SteppingBackend
+from ..stepping import PythonBackend, StepOutcome, StepPlan, SteppingBackend
 from . import build as _build
 
 log = logging.getLogger(__name__)

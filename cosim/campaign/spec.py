@@ -33,16 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
-from .mission import CurrentChange, Waypoint
+from ..errors import ScenarioError
+from ..mission import CurrentChange, Waypoint
 
 __all__ = ["CampaignError", "CampaignSpec", "FaultSpace", "RunDraw", "Conditions", "Family", "load_campaign",
            "parse_campaign", "draw_run", "NOMINAL", "FAULT_KINDS", "FAMILY_KINDS", "SHIPPED_CAMPAIGN",
            "DESIGN_CAMPAIGN", "REALISTIC_CAMPAIGN", "SHIPPED_CAMPAIGNS"]
 
-SHIPPED_CAMPAIGN = Path(__file__).with_name("data") / "campaign.toml"
-DESIGN_CAMPAIGN = Path(__file__).with_name("data") / "campaign-design.toml"
-REALISTIC_CAMPAIGN = Path(__file__).with_name("data") / "campaign-realistic.toml"
+SHIPPED_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign.toml"
+DESIGN_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign-design.toml"
+REALISTIC_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign-realistic.toml"
 #: names the campaign command accepts for FILE
 SHIPPED_CAMPAIGNS = {"shipped": SHIPPED_CAMPAIGN, "design": DESIGN_CAMPAIGN, "realistic": REALISTIC_CAMPAIGN}
 FAMILY_KINDS = ("station", "waypoints", "current-step", "current-ramp")
@@ -638,27 +638,3 @@ def family_of_draw(spec: CampaignSpec, draw: RunDraw) -> Family | None:
     if not spec.families:
         return None
     return spec.families[spec.family_of(draw.index)[0]]
-
-
-def _register_cli() -> None:
-    """``rov-cosim campaign`` (cosim.cli imports this module for its subcommands)."""
-    import sys
-    cli = sys.modules.get("cosim.cli")
-    if cli is None:  # a worker process or a library user: no CLI to register with
-        return
-
-    @cli.command("campaign", help="run a Monte Carlo fault campaign and write FDI statistics",
-                 description="Run a Monte Carlo fault campaign (TOML file with a seed) over "
-                             "ROVPlant.fmu + ROVController.fmu; append one row per run to "
-                             "DIR/runs.jsonl and write summary.json, summary.md and plots.")
-    def _configure(p: Any) -> Any:
-        import argparse
-
-        from . import campaign_cli
-        p.epilog = campaign_cli.EPILOG
-        p.formatter_class = argparse.RawDescriptionHelpFormatter
-        campaign_cli.add_arguments(p)
-        return campaign_cli.command
-
-
-_register_cli()

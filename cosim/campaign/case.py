@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import NOMINAL, CampaignSpec, RunDraw, draw_run, family_of_draw
-from .mission import wrap_pi
+from .spec import NOMINAL, CampaignSpec, RunDraw, draw_run, family_of_draw
+from ..mission import wrap_pi
 
 __all__ = ["RunTask", "run_one", "simulate", "reduce_run", "reduce_family_run", "ROW_FIELDS", "PLANT_RECORD",
            "CONTROLLER_RECORD", "CONTROLLER_OPTIONAL", "SIGNIFICANT_FAULT", "LOSS_WINDOW"]
@@ -68,14 +68,14 @@ class RunTask:
 
 def _backend(name: str) -> Any:
     if name in ("auto", "compiled"):
-        from .fastloop import CompiledBackend
+        from ..fastloop import CompiledBackend
         return CompiledBackend()
     return name
 
 
 def parameters_for(spec: CampaignSpec, draw: RunDraw) -> dict[str, dict[str, float | int]]:
     """Start values per component for one run (names of DESIGN.md section 4)."""
-    from .system import CONTROLLER, PLANT
+    from ..system import CONTROLLER, PLANT
     plant: dict[str, float | int] = dict(draw.plant_parameters)
     plant.update(Vcx=draw.Vcx, Vcy=draw.Vcy, fault_thruster=draw.fault_thruster,
                  fault_type=draw.fault_type, fault_time=draw.fault_time,
@@ -90,7 +90,7 @@ def parameters_for(spec: CampaignSpec, draw: RunDraw) -> dict[str, dict[str, flo
 def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool) -> dict[str, dict[str, float | int]]:
     """Start values of a family run: the old-style ones, the set point the run starts with and the
     sensor model (refused on a plant without one when the run has noise)."""
-    from .system import CONTROLLER, PLANT
+    from ..system import CONTROLLER, PLANT
     params = parameters_for(spec, draw)
     fam = family_of_draw(spec, draw)
     assert fam is not None
@@ -107,10 +107,10 @@ def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool)
 
 
 def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
-    from .fmu import FMUComponent
-    from .master import Master
-    from .mission import MissionSupervisor
-    from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..fmu import FMUComponent
+    from ..master import Master
+    from ..mission import MissionSupervisor
+    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
     spec = task.spec
     fam = family_of_draw(spec, draw)
@@ -138,9 +138,9 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
 
 def simulate(task: RunTask) -> tuple[RunDraw, Any]:
     """Runs one draw through the master; returns the draw and the master's RunResult."""
-    from .fmu import FMUComponent
-    from .master import Master
-    from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..fmu import FMUComponent
+    from ..master import Master
+    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
 
     spec = task.spec
     draw = draw_run(spec, task.index)
@@ -165,7 +165,7 @@ def _finite_or_none(v: float) -> float | None:
 
 def reduce_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[str, Any]:
     """The result row of a run (see ROW_FIELDS and docs/campaign.md for the definitions)."""
-    from .system import CONTROLLER, PLANT
+    from ..system import CONTROLLER, PLANT
     row: dict[str, Any] = {k: None for k in ROW_FIELDS}
     row.update(index=draw.index, fault_kind=draw.fault_kind, fault_thruster=draw.fault_thruster,
                fault_type=draw.fault_type, fault_time=draw.fault_time if draw.fault_thruster else None,
@@ -238,7 +238,7 @@ def _references(spec: CampaignSpec, draw: RunDraw, result: Any) -> tuple[str, Se
     """The reference a run is judged against, per recorded row: the controller's reference
     trajectory (x_d, y_d, phi_d) when it has one, else the active set point (the recorded
     x_ref, y_ref, phi_ref of a mission, else the constant set point)."""
-    from .system import CONTROLLER
+    from ..system import CONTROLLER
     if all(f"{CONTROLLER}.{v}_d" in result.columns for v in ("x", "y", "phi")):
         x, y, phi = (np.asarray(result[f"{CONTROLLER}.{v}_d"], dtype=float) for v in ("x", "y", "phi"))
         return "trajectory", (x, y, phi)
@@ -246,7 +246,7 @@ def _references(spec: CampaignSpec, draw: RunDraw, result: Any) -> tuple[str, Se
 
 
 def _set_points(spec: CampaignSpec, draw: RunDraw, result: Any) -> Series:
-    from .system import CONTROLLER
+    from ..system import CONTROLLER
     if all(f"{CONTROLLER}.{v}_ref" in result.columns for v in ("x", "y", "phi")):
         x, y, phi = (np.asarray(result[f"{CONTROLLER}.{v}_ref"], dtype=float) for v in ("x", "y", "phi"))
         return x, y, phi
@@ -262,7 +262,7 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
     fault_detected series), so an alarm that was raised and cleared is still a (false) alarm;
     the fault size is |T-bar - T_cmd(t_f)| with the command recorded over the step of t_f.
     """
-    from .system import CONTROLLER, PLANT
+    from ..system import CONTROLLER, PLANT
     row = reduce_run(spec, draw, result)
     fam = family_of_draw(spec, draw)
     c = fam.conditions if fam is not None else None

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign_stats import LABELS
+from .stats import LABELS
 
 __all__ = ["plot_campaign", "plot_family_rates", "plot_family_faults"]
 
