@@ -219,11 +219,24 @@ class DaskExecutor(Executor):
 
         def wait_any(pending: set[Any]) -> tuple[set[Any], set[Any]]:
             res = d.wait(list(pending), return_when="FIRST_COMPLETED")
-            done = set(res.done)
-            self._futures -= done
-            return done, set(res.not_done)
+            return set(res.done), set(res.not_done)
 
-        return _bounded(submit, items, 2 * self.workers, wait_any, lambda f: f.result())
+        def result(fut: Any) -> R:
+            # forgotten only once its result is taken: a Ctrl-C between two results of one
+            # batch leaves the rest to drain()
+            self._futures.discard(fut)
+            return fut.result()
+
+        return _bounded(submit, items, 2 * self.workers, wait_any, result)
+
+    def drain(self) -> Iterator[Any]:
+        # Dask does not say which of the submitted tasks have started; at most two per worker
+        # thread are submitted, so waiting for all of them costs about one run per thread.
+        # A task whose worker died is rescheduled by the scheduler and arrives here as well.
+        for fut in self._distributed.as_completed(list(self._futures)):
+            self._futures.discard(fut)  # what is left is cancelled by close() (Ctrl-C again)
+            if fut.status == "finished":
+                yield fut.result()
 
     def close(self) -> None:
         if self._futures:
