@@ -3,7 +3,7 @@
 One worker is killed (SIGKILL, as a crashed machine) while it holds runs: the scheduler hands its
 runs to the other worker and the campaign still reports every run exactly once, with the very
 statistics of a local run of the same seed.  Ctrl-C of the campaign and ``--resume`` on the
-cluster keep the finished rows and repeat none.  24 runs of the shipped campaign (``--runs``).
+cluster keep the finished rows and repeat none, with the FMUs shipped to the workers.  24 runs of the shipped campaign (``--runs``).
 """
 
 from __future__ import annotations
@@ -65,8 +65,12 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
     procs: list[subprocess.Popen] = []
 
     def start(name: str, *args: str) -> subprocess.Popen:
+        env = _env()
+        # a temp folder of its own per process: where shipped FMUs land (as on separate machines)
+        env["TMPDIR"] = str(logs / f"{name}-tmp")
+        Path(env["TMPDIR"]).mkdir()
         with open(logs / f"{name}.log", "w") as log:
-            p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=logs, env=_env(),
+            p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=logs, env=env,
                                  stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
         procs.append(p)
         return p
@@ -184,9 +188,10 @@ def test_a_campaign_survives_a_worker_killed_mid_campaign(cluster: Cluster, fmus
 
 def test_resume_after_ctrl_c_on_the_cluster_keeps_the_rows_and_repeats_none(cluster: Cluster, fmus, local,
                                                                             tmp_path: Path) -> None:
+    # with the FMUs shipped to the workers through the scheduler (no shared file system needed)
     out = tmp_path / "cluster"
     log = out / "runs.jsonl"
-    proc = popen_interruptible(campaign_cmd(fmus, out, "--scheduler", cluster.address))
+    proc = popen_interruptible(campaign_cmd(fmus, out, "--scheduler", cluster.address, "--ship-fmus"))
     try:
         wait_for_rows(proc, log, ROWS_BEFORE)
         ctrl_c(proc)
@@ -200,9 +205,19 @@ def test_resume_after_ctrl_c_on_the_cluster_keeps_the_rows_and_repeats_none(clus
     n_first = first.count("\n")
     assert ROWS_BEFORE <= n_first < RUNS, "the campaign should have been stopped part-way"
     assert len({json.loads(line)["index"] for line in first.splitlines()}) == n_first
-    resumed = subprocess.run(campaign_cmd(fmus, out, "--scheduler", cluster.address, "--resume", "-q"),
+    resumed = subprocess.run(campaign_cmd(fmus, out, "--scheduler", cluster.address, "--ship-fmus", "--resume", "-q"),
                              cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert resumed.returncode == 0, resumed.stderr
     assert log.read_text().startswith(first)               # the finished rows kept as they were
     assert_same_campaign(out, local)                       # each run exactly once, the local statistics
+    for name in cluster.workers:   # each worker ran from its own copy, named by the content's hash
+        shipped = {p.name: p.read_bytes() for p in (cluster.logs / f"{name}-tmp" / "rov-cosim-fmus").glob("*/*.fmu")}
+        assert shipped == {f.name: f.read_bytes() for f in fmus}, name
     print(f"cluster resume: {n_first} rows before Ctrl-C, {RUNS - n_first} after --resume")
+
+
+def test_ship_fmus_without_a_cluster_is_a_usage_error(fmus, tmp_path: Path) -> None:
+    proc = subprocess.run(campaign_cmd(fmus, tmp_path / "out", "--ship-fmus"), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--ship-fmus" in proc.stderr and "needs --scheduler" in proc.stderr, proc.stderr
+    assert not (tmp_path / "out" / "runs.jsonl").exists()

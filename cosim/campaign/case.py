@@ -354,6 +354,10 @@ def run_one(task: RunTask) -> dict[str, Any]:
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     try:
+        from dataclasses import replace
+
+        from .shipping import resolve
+        task = replace(task, plant=resolve(task.plant), controller=resolve(task.controller))
         draw, result = simulate(task)
         if result.interrupted:  # not a result: the run must be done again on --resume
             raise KeyboardInterrupt

@@ -29,6 +29,7 @@ examples:
   rov-cosim campaign realistic --out results/campaign-realistic
   rov-cosim campaign my.toml --workers 8 --out results/my
   rov-cosim campaign my.toml --scheduler tcp://10.0.0.5:8786 --out /shared/results/my
+  rov-cosim campaign my.toml --scheduler tcp://10.0.0.5:8786 --ship-fmus --out results/my
   rov-cosim campaign my.toml --out results/my --resume
 """
 
@@ -42,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default: all cores this process may use)")
     p.add_argument("--scheduler", metavar="ADDR", default=None,
                    help="run on a Dask distributed cluster at ADDR (e.g. tcp://host:8786); needs dask[distributed]")
+    p.add_argument("--ship-fmus", action="store_true",
+                   help="with --scheduler: send the FMUs to every worker through the scheduler (workers that "
+                        "cannot read DIR/fmus, no shared file system)")
     p.add_argument("--resume", action="store_true",
                    help="continue the campaign in DIR, skipping the runs already recorded")
     p.add_argument("--runs", metavar="N", type=int, default=None,
@@ -84,7 +88,7 @@ def command(args: argparse.Namespace) -> int:
                                resume=args.resume, backend=args.backend,
                                progress=not (args.no_progress or getattr(args, "quiet", False)),
                                plots=not args.no_plots, plant=args.plant, controller=args.controller,
-                               fmu_dir=args.fmus)
+                               fmu_dir=args.fmus, ship_fmus=args.ship_fmus)
     except CampaignError as exc:
         print(f"rov-cosim campaign: error: {exc}", file=sys.stderr)
         return 2

@@ -206,6 +206,12 @@ class DaskExecutor(Executor):
         self._address = getattr(self.client.scheduler, "address", str(address))
         self._futures: set[Any] = set()
 
+    def ship(self, paths: list[Any]) -> list[str]:
+        """Sends the files to every worker (see :mod:`cosim.campaign.shipping`); returns the names
+        tasks use for them."""
+        from .shipping import ship
+        return ship(self.client, paths)
+
     def describe(self) -> str:
         return f"dask at {self._address} ({self.workers} worker thread{'s' if self.workers != 1 else ''})"
 

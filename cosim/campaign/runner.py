@@ -146,7 +146,7 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], spec: CampaignSpec,
 CAMPAIGN_FIGURES = ("confusion.png", "delays.png", "deviation.png")
 
 
-def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path, controller: Path,
+def _tasks(spec: CampaignSpec, indices: Sequence[int], plant: Path | str, controller: Path | str,
            backend: str) -> Iterator[RunTask]:
     for i in indices:
         yield RunTask(spec, i, str(plant), str(controller), backend)
@@ -156,17 +156,22 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                  scheduler: Any = None, resume: bool = False, backend: str = "auto",
                  progress: bool = True, plots: bool = True,
                  plant: Path | None = None, controller: Path | None = None,
-                 fmu_dir: Path | None = None) -> dict[str, Any]:
+                 fmu_dir: Path | None = None, ship_fmus: bool = False) -> dict[str, Any]:
     """Runs the runs of ``spec`` not yet in ``out/runs.jsonl`` and writes the summary.
 
     Raises :class:`CampaignAbort` before anything runs if the output directory holds another
     campaign (or any runs without ``resume``) or an FMU is missing or invalid.  Ctrl-C stops
     the campaign after the finished runs are written, writes the summary of what is done and
     re-raises ``KeyboardInterrupt``.
+
+    ``ship_fmus`` (with ``scheduler``): the workers get the FMUs from the scheduler instead of
+    reading ``out/fmus`` (workers without the campaign's file system).
     """
     from .executors import make_executor
     from ..errors import FMUError
     from ..locate import find_fmus
+    if ship_fmus and scheduler is None:
+        raise CampaignAbort("--ship-fmus sends the FMUs to the workers of a Dask cluster: it needs --scheduler")
     try:  # the lookup of every subcommand (cosim.locate): named files, build/, the installed copies
         plant, controller = find_fmus(fmu_dir, plant or spec.plant, controller or spec.controller)
     except FMUError as exc:
@@ -232,8 +237,9 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
                 log.info("campaign %s: %d runs on %s", spec.name, len(todo), executor.describe())
                 bar = tqdm(total=len(todo), unit="run", desc=spec.name,
                            disable=not (progress and sys.stderr.isatty()), dynamic_ncols=True)
+                task_fmus = executor.ship([plant, controller]) if ship_fmus else [plant, controller]
                 try:
-                    for row in executor.map_unordered(run_one, _tasks(spec, todo, plant, controller, backend)):
+                    for row in executor.map_unordered(run_one, _tasks(spec, todo, *task_fmus, backend)):
                         record(row)
                 except KeyboardInterrupt as exc:
                     interrupted = exc
