@@ -8,7 +8,8 @@ One interface, two implementations:
   (``pip install ".[dask]"`` in the checkout) imported only when used.
 
 Tasks must be picklable top-level functions with picklable arguments; on a cluster every worker
-needs the package installed and the FMU paths readable (a shared file system).
+needs the package installed and the FMU paths readable (a shared file system), or the FMUs shipped
+to it (:meth:`DaskExecutor.ship`, :mod:`cosim.campaign.shipping`).
 """
 
 from __future__ import annotations
