@@ -7,7 +7,8 @@ Modules, each importing only those above it:
 * :mod:`~cosim.campaign.stats` - the statistics of the rows (rates, confusion matrix, delays, families);
 * :mod:`~cosim.campaign.plots` - the figures of a campaign (matplotlib, imported when plotting);
 * :mod:`~cosim.campaign.executors` - where the cases run: local processes or a Dask cluster;
-* :mod:`~cosim.campaign.shipping` - the FMUs sent to Dask workers without a shared file system;
+* :mod:`~cosim.campaign.shipping`, :mod:`~cosim.campaign.worker_plugin` - the FMUs sent to Dask
+  workers without a shared file system (the plugin needs ``distributed``);
 * :mod:`~cosim.campaign.runner` - the campaign runner: result log, resume, FMU snapshot, summary;
 * :mod:`~cosim.campaign.cli` - the ``campaign`` subcommand (registered by :mod:`cosim.cli`).
 

@@ -9,12 +9,13 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .shipping import resolve
 from .spec import NOMINAL, CampaignSpec, RunDraw, draw_run, family_of_draw
 from ..mission import wrap_pi
 
@@ -354,9 +355,7 @@ def run_one(task: RunTask) -> dict[str, Any]:
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     try:
-        from dataclasses import replace
-
-        from .shipping import resolve
+        # FMUs shipped to this Dask worker: the worker's own copies
         task = replace(task, plant=resolve(task.plant), controller=resolve(task.controller))
         draw, result = simulate(task)
         if result.interrupted:  # not a result: the run must be done again on --resume

@@ -210,7 +210,7 @@ class DaskExecutor(Executor):
     def ship(self, paths: list[Any]) -> list[str]:
         """Sends the files to every worker (see :mod:`cosim.campaign.shipping`); returns the names
         tasks use for them."""
-        from .shipping import ship
+        from .worker_plugin import ship
         return ship(self.client, paths)
 
     def describe(self) -> str:

@@ -1,11 +1,12 @@
 """FMUs shipped to the workers of a Dask cluster, for workers that share no file system with the
 machine running the campaign (``rov-cosim campaign --scheduler ADDR --ship-fmus``).
 
-The campaign registers a worker plugin holding the bytes of both FMUs; the scheduler gives it to
-every worker, also to one that joins later, and the worker writes them to
-``<its temp folder>/rov-cosim-fmus/<sha256>/<name>`` before it runs a task.  The tasks name the
-FMUs ``shipped:<sha256>/<name>``, which :func:`resolve` turns into that file on the worker: the
-name is fixed by the content, so a worker never runs another campaign's binaries.
+The campaign registers a worker plugin (:mod:`cosim.campaign.worker_plugin`) holding the bytes of
+both FMUs; the scheduler gives it to every worker, also to one that joins later, and the worker
+writes them to ``<its temp folder>/rov-cosim-fmus/<sha256>/<name>`` (:func:`write_files`) before it
+runs a task.  The tasks name the FMUs ``shipped:<sha256>/<name>``, which :func:`resolve` turns into
+that file on the worker: the name is fixed by the content, so a worker never runs another
+campaign's binaries.  This module does not import Dask (every run calls :func:`resolve`).
 """
 
 from __future__ import annotations
@@ -14,14 +15,8 @@ import hashlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
 
-try:  # an optional extra; only the machine starting a shipped campaign and its workers need it
-    from distributed import WorkerPlugin as _PluginBase
-except ImportError:  # pragma: no cover - without dask there is no cluster to ship to
-    _PluginBase = object
-
-__all__ = ["SHIPPED", "ShippedFiles", "resolve", "ship", "shipped_dir"]
+__all__ = ["SHIPPED", "ShippingError", "resolve", "shipped_dir", "shipped_name", "write_files"]
 
 SHIPPED = "shipped:"
 
@@ -34,37 +29,21 @@ def shipped_dir() -> Path:
     return Path(tempfile.gettempdir()) / "rov-cosim-fmus"
 
 
-def _name(data: bytes, filename: str) -> str:
+def shipped_name(data: bytes, filename: str) -> str:
+    """Where a file lands under :func:`shipped_dir`: ``<sha256 of the content>/<filename>``."""
     return f"{hashlib.sha256(data).hexdigest()}/{filename}"
 
 
-class ShippedFiles(_PluginBase):  # type: ignore[misc, valid-type]
-    """Worker plugin: writes its files into :func:`shipped_dir` when a worker takes it."""
-
-    def __init__(self, files: dict[str, bytes]) -> None:
-        self.files = files               # shipped name (sha256/filename) -> content
-
-    def setup(self, worker: Any = None) -> None:
-        for name, data in self.files.items():
-            dst = shipped_dir() / name
-            if dst.is_file() and dst.stat().st_size == len(data):
-                continue                 # the name is the content's hash: already there
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-            tmp.write_bytes(data)
-            os.replace(tmp, dst)         # a task never sees a half-written FMU
-
-
-def ship(client: Any, paths: list[Path]) -> list[str]:
-    """Registers the files at ``paths`` with every worker of ``client``'s cluster; returns the
-    names the tasks use for them (``shipped:<sha256>/<filename>``)."""
-    files = {}
-    for p in paths:
-        data = Path(p).read_bytes()
-        files[_name(data, Path(p).name)] = data
-    key = hashlib.sha256("".join(sorted(files)).encode()).hexdigest()[:16]
-    client.register_plugin(ShippedFiles(files), name=f"rov-cosim-fmus-{key}")
-    return [SHIPPED + _name(Path(p).read_bytes(), Path(p).name) for p in paths]
+def write_files(files: dict[str, bytes]) -> None:
+    """Writes ``{shipped name: content}`` under :func:`shipped_dir`, each file atomically."""
+    for name, data in files.items():
+        dst = shipped_dir() / name
+        if dst.is_file() and dst.stat().st_size == len(data):
+            continue                 # the name is the content's hash: already there
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, dst)         # a task never sees a half-written FMU
 
 
 def resolve(path: str) -> str:
