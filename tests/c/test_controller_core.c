@@ -591,6 +591,538 @@ static void test_yaw_wrap(void)
     CHECK(fabs(d.xi[2]) < 1.0, "xi3 = %g after a -4 pi wrap", d.xi[2]);
 }
 
+/* ---- what each term is for: exact probes of one step --------------------------------------- */
+
+/* Design values of controller_c/README.md ("Sliding surfaces (6) and control (7)"). */
+static const double LAMBDA_D[3] = {0.3, 0.3, 0.5}, RHO_D[3] = {0.5, 0.5, 3.0}, WIDTH_D[3] = {0.05, 0.05, 0.15};
+
+/* A controller settled on the set point in the noise-free closed loop with the exact model. */
+static void settled(rov_ctrl *c, const rov_ctrl_params *par)
+{
+    model m;
+    loop_stats st;
+    const double zd[3] = {1.0, 1.0, M_PI / 6};
+    model_nominal(&m);
+    closed_loop(c, par, &m, 20.0, 100.0, zd, &st);
+}
+
+/* One step of c at its next time with the measurement equal to the prediction: zero innovation,
+ * so the estimates the command uses are the predictions, whatever the gains; set point kept. */
+static void probe_step(rov_ctrl *c)
+{
+    const double zp[3] = {c->zh_pred[0], c->zh_pred[1], c->zh_pred[2]};
+    const double zd[3] = {c->zd_in[0], c->zd_in[1], c->zd_in[2]};
+    CHECK(rov_ctrl_step(c, c->t, 0.01, zp, zd) == 0, "probe step at t = %g", c->t);
+}
+
+/* The reference at the next step: z_d = target + dz, zd_dot = v, zd_ddot = a on axis i (tau = 0
+ * of a trajectory that starts at the step), the target on the others. */
+static void set_ref(rov_ctrl *c, int i, double dz, double v, double a)
+{
+    int j;
+    c->ref_t0 = c->t;
+    c->ref_T = 1e3;
+    for (j = 0; j < 3; ++j) {
+        memset(c->ref_c[j], 0, sizeof c->ref_c[j]);
+        c->ref_c[j][0] = c->zd_target[j];
+    }
+    c->ref_c[i][0] += dz;
+    c->ref_c[i][1] = v;
+    c->ref_c[i][2] = 0.5 * a;
+}
+
+/* u[i] after one probe step with the reference (dz, v, a) on axis i. */
+static double u_with_ref(const rov_ctrl *c0, int i, double dz, double v, double a, rov_ctrl *out)
+{
+    memcpy(out, c0, sizeof *out);
+    set_ref(out, i, dz, v, a);
+    probe_step(out);
+    return out->u[i];
+}
+
+/* Eq. (6)-(7) term by term: the command's sensitivity to each reference quantity, inside and
+ * outside the boundary layer, against Lambda, rho and the layer width of the design. */
+static void test_eq7_terms(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, a, b;
+    int i;
+    rov_ctrl_default_params(&par);
+    settled(&c0, &par);
+    for (i = 0; i < 3; ++i) {
+        const double m = i < 2 ? par.p1 : par.p6, L = LAMBDA_D[i], rho = RHO_D[i];
+        const double u0 = u_with_ref(&c0, i, 0.0, 0.0, 0.0, &a);
+        const double w = a.width_eff[i];
+        double d;
+        CHECK_CLOSE(w, WIDTH_D[i], 1e-12, "noise-free boundary layer = the design width");
+        CHECK(fabs(a.s[i]) < 0.01 * w, "axis %d: not settled inside the layer, s = %g", i, a.s[i]);
+        /* zd_ddot enters with gain 1: u changes by m da */
+        d = u_with_ref(&c0, i, 0.0, 0.0, 1e-3, &b) - u0;
+        CHECK_CLOSE(d / (m * 1e-3), 1.0, 1e-6, "du/d(zd_ddot) / m");
+        /* inside the layer: s_dot = -(rho / w) s, so a position error dz gives s = -Lambda dz
+         * and the command rho Lambda dz / w */
+        d = u_with_ref(&c0, i, 1e-4, 0.0, 0.0, &b) - u0;
+        CHECK_CLOSE(b.s[i] - a.s[i], -L * 1e-4, 1e-12, "ds/dz_d = -Lambda (eq. 6)");
+        CHECK_CLOSE(d / (m * 1e-4), rho * L / w, 1e-6 * rho * L / w, "du/dz_d / m = rho Lambda / width");
+        /* a speed error: -Lambda (xi - zd_dot) and the layer's rho / w */
+        d = u_with_ref(&c0, i, 0.0, 1e-4, 0.0, &b) - u0;
+        CHECK_CLOSE(d / (m * 1e-4), L + rho / w, 1e-6 * (L + rho / w), "du/d(zd_dot) / m = Lambda + rho / width");
+        /* outside the layer the robust term is rho sign(s): the slope is Lambda alone and the
+         * jump across s = 0 is 2 rho */
+        {
+            const double V = 3.0 * w, up = u_with_ref(&c0, i, 0.0, V, 0.0, &b);
+            const double up2 = u_with_ref(&c0, i, 0.0, V + 1e-4, 0.0, &b);
+            const double dn = u_with_ref(&c0, i, 0.0, -V, 0.0, &b);
+            CHECK(b.sat_scale == 1.0, "axis %d: probe saturates", i);
+            CHECK_CLOSE((up2 - up) / (m * 1e-4), L, 1e-6, "outside the layer du/d(zd_dot) / m = Lambda (eq. 7)");
+            CHECK_CLOSE((up - dn) / m - 2.0 * L * V, 2.0 * rho, 1e-6 * rho, "jump of the robust term = 2 rho");
+        }
+    }
+}
+
+/* 3x3 helpers of the independent filter below: symmetric matrices as full arrays */
+static void unpack6(const double s[6], double M[3][3])
+{
+    M[0][0] = s[0]; M[0][1] = M[1][0] = s[1]; M[0][2] = M[2][0] = s[2];
+    M[1][1] = s[3]; M[1][2] = M[2][1] = s[4]; M[2][2] = s[5];
+}
+
+/* A M B^T */
+static void amb(double A[3][3], double M[3][3], double B[3][3], double out[3][3])
+{
+    double T[3][3];
+    int i, j, k;
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            T[i][j] = 0.0;
+            for (k = 0; k < 3; ++k) T[i][j] += A[i][k] * M[k][j];
+        }
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            out[i][j] = 0.0;
+            for (k = 0; k < 3; ++k) out[i][j] += T[i][k] * B[j][k];
+        }
+}
+
+static void transition(double h, double F[3][3])
+{
+    const double f[3][3] = {{1.0, h, 0.5 * h * h}, {0.0, 1.0, h}, {0.0, 0.0, 1.0}};
+    memcpy(F, f, sizeof f);
+}
+
+/* A controller settled on the set point with the design point's noise (2 cm, 0.1 deg) for 20 s. */
+static void noisy_settled(rov_ctrl *c, const rov_ctrl_params *par)
+{
+    model m;
+    unsigned long long rng = 777;
+    const double zd[3] = {1.0, 1.0, M_PI / 6};
+    double z[6] = {0, 0, 0, 0, 0, 0};
+    model_nominal(&m);
+    rov_ctrl_init(c, par, 0.0, z, zd);
+    noisy_loop(c, &m, 0.0, 20.0, zd, z, 0.02, 0.1 * M_PI / 180.0, &rng);
+}
+
+/* The boundary layer widens with the measured noise so that the robust term's noise stays at
+ * force_noise: width = rho m std(s) / force_noise, std(s) of eq. (6) from the noise-only
+ * covariance X after the correction (README: 0.12 m/s and 0.19 rad/s at the design point). */
+static void test_width_from_noise(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c;
+    const double readme[2] = {0.12, 0.12}, fn[3] = {400.0, 400.0, 200.0};
+    int i;
+    rov_ctrl_default_params(&par);
+    noisy_settled(&c, &par);
+    for (i = 0; i < 3; ++i) {
+        /* the stored X is predicted to the next step: undo F X F^T */
+        double F[3][3], Fi[3][3], Xm[3][3], Xp[3][3];
+        const double h = 0.01, mm = i < 2 ? par.p1 : par.p6, L = LAMBDA_D[i];
+        double var_s, w;
+        transition(h, F);
+        transition(-h, Fi); /* F(h)^-1 = F(-h) */
+        unpack6(c.X[i], Xm);
+        amb(Fi, Xm, Fi, Xp);
+        var_s = Xp[1][1] + 2.0 * L * Xp[0][1] + L * L * Xp[0][0];
+        w = RHO_D[i] * mm * sqrt(var_s) / fn[i];
+        if (i < 2) /* (the yaw's noise width, 0.14 rad/s, stays under its 0.15 floor) */
+            CHECK(fabs(w / readme[i] - 1.0) < 0.1, "axis %d: noise width %g at the design point, README %g", i, w,
+                  readme[i]);
+        w = fmax(w, WIDTH_D[i]);
+        CHECK_CLOSE(c.width_eff[i], w, 1e-9 * w, "width_eff = max(width, rho m std(s) / force_noise)");
+    }
+    /* The disturbance estimate's step response with the converged gains (the error dynamics of
+     * the triple-integrator filter at h = 10 ms) against the closed form: the steady-state filter
+     * has the poles of a third-order Butterworth filter of radius omega = (q / (sigma^2 h))^(1/6)
+     * (README "Choice of q": 5.4 1/s in x, y at 2 cm, 12 1/s in yaw at 0.1 deg), whose step
+     * response omega^3 / (s^3 + 2 omega s^2 + 2 omega^2 s + omega^3) reaches 50 % at
+     * 2.135 / omega: 0.39 s and 0.18 s.  (The README's "50 % of a step" column gives half these.) */
+    for (i = 0; i < 3; i += 2) {
+        const double h = 0.01, R = rov_ctrl_sigma(&c, i) * rov_ctrl_sigma(&c, i);
+        const double omega = pow(0.1 / (R * h), 1.0 / 6.0), t50_design = 2.1352 / omega;
+        const double K[3] = {c.P[i][0] / (c.P[i][0] + R), c.P[i][1] / (c.P[i][0] + R), c.P[i][2] / (c.P[i][0] + R)};
+        double tr[3] = {0.0, 0.0, 1.0}, es[3] = {0.0, 0.0, 0.0}, t50 = -1.0;
+        int n;
+        for (n = 1; n <= 200 && t50 < 0.0; ++n) {
+            double nu;
+            int a;
+            /* truth and estimate predicted over h, then corrected with the noise-free position */
+            tr[0] += h * tr[1] + 0.5 * h * h * tr[2];
+            tr[1] += h * tr[2];
+            es[0] += h * es[1] + 0.5 * h * h * es[2];
+            es[1] += h * es[2];
+            nu = tr[0] - es[0];
+            for (a = 0; a < 3; ++a)
+                es[a] += K[a] * nu;
+            if (es[2] >= 0.5)
+                t50 = n * h;
+        }
+        CHECK(fabs(omega / (i < 2 ? 5.4 : 12.0) - 1.0) < 0.1, "axis %d: omega %g 1/s at the design point", i, omega);
+        CHECK(fabs(t50 / t50_design - 1.0) < 0.1, "axis %d: 50 %% of a disturbance step after %g s, closed form %g s",
+              i, t50, t50_design);
+    }
+}
+
+/* The disturbance compensation of eq. (7): the baseline through the normal allocation (T1 held),
+ * its change over the baseline through the four-thruster minimum-norm inverse K^T / 4, both
+ * within their bounds; the control sees d_hat through the Q-filter (time constant two steps). */
+static void test_compensation(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, a, b;
+    int i, k;
+    rov_ctrl_default_params(&par);
+    par.fdi_enabled = 0; /* the baseline stays where it is put */
+    settled(&c0, &par);
+    memcpy(&a, &c0, sizeof a);
+    probe_step(&a);
+    for (i = 0; i < 3; ++i) {
+        const double m = i < 2 ? par.p1 : par.p6, dd = 0.01;
+        double F[3] = {0.0, 0.0, 0.0}, sbc[3];
+        /* baseline moved by dd: the command moves by -m dd on axis i, T1 stays at T_redundant */
+        memcpy(&b, &c0, sizeof b);
+        b.d_hat[i] += dd;
+        b.d_ctrl[i] += dd;
+        b.d_base[i] += dd;
+        probe_step(&b);
+        for (k = 0; k < 3; ++k)
+            CHECK_CLOSE(b.u[k] - a.u[k], k == i ? -m * dd : 0.0, 1e-6, "baseline compensation");
+        CHECK_CLOSE(b.T[0], a.T[0], 1e-9, "T1 moved by the baseline");
+        /* a change over the baseline: T += K^T [S B C] / 4 of its force, on all four thrusters */
+        memcpy(&b, &c0, sizeof b);
+        b.d_hat[i] += dd;
+        b.d_ctrl[i] += dd;
+        probe_step(&b);
+        F[i] = -m * dd;
+        {
+            const double cp = cos(a.zh[2]), sp = sin(a.zh[2]);
+            sbc[0] = (cp * F[0] + sp * F[1]) / SQ;
+            sbc[1] = (-sp * F[0] + cp * F[1]) / SQ;
+            sbc[2] = F[2] / par.d_a;
+        }
+        {
+            static const double K[3][4] = {{1, 1, 1, 1}, {-1, -1, 1, 1}, {-1, 1, -1, 1}};
+            for (k = 0; k < 4; ++k) {
+                const double dT = (K[0][k] * sbc[0] + K[1][k] * sbc[1] + K[2][k] * sbc[2]) / 4.0;
+                CHECK_CLOSE(b.T[k] - a.T[k], dT, 1e-6, "change allocated by K^T/4");
+            }
+        }
+        for (k = 0; k < 3; ++k)
+            CHECK_CLOSE(b.u[k] - a.u[k], F[k], 1e-6, "change compensated in full");
+        /* the Q-filter: d_ctrl moves a third of the way per step (h / (h + 2 h)) */
+        memcpy(&b, &c0, sizeof b);
+        b.d_hat[i] += dd;
+        probe_step(&b);
+        CHECK_CLOSE(b.d_ctrl[i] - a.d_ctrl[i], dd / 3.0, 1e-12, "Q-filter step");
+    }
+}
+
+/* Detection armed exactly t_arm after the start; a CUSUM alarm after the delay a known step of the
+ * yaw residual gives: floor(h_det / ((|C| - kappa) h)) + 1 steps, none below kappa, either sign. */
+static int steps_to_alarm(const rov_ctrl *c0, const double C[2], int n_pre, int n_max, rov_ctrl *c)
+{
+    int n;
+    memcpy(c, c0, sizeof *c);
+    for (n = 0; n < n_max; ++n) {
+        if (n == 0 || n == n_pre) /* the residual C [N]: d_hat3 above the baseline */
+            c->d_hat[2] = c->d_base[2] + C[n == 0 ? 0 : 1] * c->par.d_a / c->par.p6;
+        probe_step(c);
+        if (c->fault_detected)
+            return n + 1 - n_pre;
+    }
+    return -1;
+}
+
+static void test_cusum(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, c;
+    const double z0[3] = {0.0, 0.0, 0.0};
+    const double h = 0.01;
+    int n, armed_at = -1;
+    struct {
+        double C;
+        int steps;
+    } cases[] = {{1000.0, 1}, {600.0, 3}, {530.0, 7}, {-600.0, 3}, {-1000.0, 1}, {450.0, -1}, {-450.0, -1}};
+    size_t j;
+    rov_ctrl_default_params(&par);
+    rov_ctrl_init(&c, &par, 0.0, z0, z0);
+    for (n = 0; n < 200 && armed_at < 0; ++n) {
+        CHECK(rov_ctrl_step(&c, n * h, h, z0, z0) == 0, "step");
+        if (rov_ctrl_fdi_state(&c) == ROV_FDI_MONITORING)
+            armed_at = n;
+    }
+    CHECK(armed_at == lround(par.t_arm / h), "armed at step %d, t_arm %g s", armed_at, par.t_arm);
+    settled(&c0, &par);
+    CHECK(c0.armed && c0.cusum[0] < 1e-9 && c0.cusum[1] < 1e-9, "not armed and at rest");
+    for (j = 0; j < sizeof cases / sizeof cases[0]; ++j) {
+        const double C[2] = {cases[j].C, cases[j].C};
+        const int s = steps_to_alarm(&c0, C, 0, 100, &c);
+        CHECK(s == cases[j].steps, "C = %g N: alarm after %d steps, expected %d", cases[j].C, s, cases[j].steps);
+    }
+    {
+        /* the CUSUM does not bank credit: 20 steps below kappa, then 600 N takes 3 steps */
+        const double C[2] = {-450.0, 600.0};
+        CHECK(steps_to_alarm(&c0, C, 20, 100, &c) == 3, "after a negative excursion");
+    }
+    {
+        /* the allowance is at least 6 std of the residual's noise, sigma_C = p6 / d_a std(d_hat3)
+         * from the filter's noise-only variance (README: 57 N at the design point); with the
+         * fixed allowance at 100 N, 6 sigma_C - 50 N is no alarm and 6 sigma_C + 150 N one after
+         * 2 steps */
+        rov_ctrl cn;
+        double sC, C1[2], C2[2];
+        noisy_settled(&cn, &par);
+        sC = cn.sigma_C;
+        CHECK_CLOSE(sC, par.p6 / par.d_a * sqrt(cn.X[2][5]), 1e-9 * sC, "sigma_C = p6 / d_a std(d_hat3)");
+        CHECK(fabs(sC / 57.0 - 1.0) < 0.15, "sigma_C %g N at the design point, README 57 N", sC);
+        cn.par.detect_kappa = 100.0;
+        C1[0] = C1[1] = 6.0 * sC - 50.0;
+        C2[0] = C2[1] = 6.0 * sC + 150.0;
+        CHECK(steps_to_alarm(&cn, C1, 0, 50, &c) == -1, "%g N below 6 sigma_C alarmed", C1[0]);
+        CHECK(steps_to_alarm(&cn, C2, 0, 50, &c) == 2, "%g N: not 2 steps over 6 sigma_C", C2[0]);
+    }
+}
+
+/* Isolation of a residual r = dT K_k held constant: each thruster, each sign, decided exactly
+ * iso_window_min after the alarm; the fault estimate; reconfiguration drops the thruster and keeps
+ * the estimate current; a yaw-only residual and a two-thruster one are cleared as unexplained
+ * iso_window_max after they stopped growing, detection re-armed t_rearm later. */
+static void set_residual(rov_ctrl *c, const double dT[4])
+{
+    double F[3];
+    rov_ctrl_thrust_map(c->zh[2], dT, c->par.d_a, F);
+    c->d_hat[0] = c->d_base[0] + F[0] / c->par.p1;
+    c->d_hat[1] = c->d_base[1] + F[1] / c->par.p1;
+    c->d_hat[2] = c->d_base[2] + F[2] / c->par.p6;
+}
+
+static void test_isolation_probe(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, c;
+    int k, sgn, n, reconf;
+    rov_ctrl_default_params(&par);
+    settled(&c0, &par);
+    for (reconf = 1; reconf >= 0; --reconf)
+        for (k = 1; k <= 4; ++k)
+            for (sgn = -1; sgn <= 1; sgn += 2) {
+                double dT[4] = {0.0, 0.0, 0.0, 0.0}, T_before = 0.0;
+                memcpy(&c, &c0, sizeof c);
+                c.par.reconfig_enabled = reconf;
+                dT[k - 1] = 1500.0 * sgn;
+                set_residual(&c, dT);
+                for (n = 0; n < 30 && c.fault_thruster == 0; ++n) {
+                    T_before = c.T_model[k - 1];
+                    probe_step(&c);
+                }
+                CHECK(c.fault_thruster == k, "T%d %+d: isolated T%d", k, sgn, c.fault_thruster);
+                CHECK(c.t_detect == c0.t, "T%d %+d: detected at %g, not at the first step %g", k, sgn, c.t_detect, c0.t);
+                CHECK_CLOSE(c.t_isolate - c.t_detect, par.iso_window_min, 1e-9, "isolated after iso_window_min");
+                CHECK(c.isolation_confidence > 0.99, "confidence %g", c.isolation_confidence);
+                CHECK_CLOSE(c.fault_estimate, T_before + 1500.0 * sgn, 1.0, "fault estimate = T_cmd + dT");
+                if (!reconf) {
+                    CHECK(!c.reconfigured && c.T[k - 1] != 0.0, "reconfigured with reconfig_enabled 0");
+                    continue;
+                }
+                {
+                    double r[3];
+                    probe_step(&c);
+                    CHECK(c.T[k - 1] == 0.0 && c.T_model[k - 1] == c.fault_estimate,
+                          "T%d: commanded %g, modelled %g, estimate %g", k, c.T[k - 1], c.T_model[k - 1],
+                          c.fault_estimate);
+                    /* the residual moved into the estimate */
+                    r[0] = c.r_sbc[0]; r[1] = c.r_sbc[1]; r[2] = c.r_sbc[2];
+                    CHECK(fabs(r[0]) + fabs(r[1]) + fabs(r[2]) < 5.0, "residual left after the transfer: %g %g %g", r[0], r[1], r[2]);
+                    /* an incipient fault keeps growing: 300 N more along K_k lands in the estimate */
+                    {
+                        const double f0 = c.fault_estimate;
+                        dT[k - 1] = 300.0 * sgn;
+                        set_residual(&c, dT);
+                        probe_step(&c);
+                        CHECK_CLOSE(c.fault_estimate - f0, 300.0 * sgn, 1.0, "fault estimate kept current");
+                    }
+                }
+            }
+    /* not a single-thruster fault: a pure yaw moment, and T1 + T2 at 1500 N and 750 N (confidence
+     * 0.75 < 0.8 although T1's signature explains 86 % of it) */
+    for (k = 0; k < 2; ++k) {
+        const double dT_yaw[4] = {-375.0, 375.0, -375.0, 375.0}, dT_two[4] = {1500.0, 750.0, 0.0, 0.0};
+        double t_clear = -1.0, t_rearm = -1.0;
+        memcpy(&c, &c0, sizeof c);
+        set_residual(&c, k == 0 ? dT_yaw : dT_two);
+        for (n = 0; n < 300; ++n) {
+            const int before = c.n_unexplained;
+            const int was_armed = c.armed;
+            probe_step(&c);
+            if (c.n_unexplained > before)
+                t_clear = c.t - 0.01;
+            if (!was_armed && c.armed && t_clear >= 0.0)
+                t_rearm = c.t - 0.01;
+        }
+        CHECK(c.fault_thruster == 0 && c.n_alarms == 1 && c.n_unexplained == 1,
+              "case %d: isolated T%d, alarms %d, unexplained %d", k, c.fault_thruster, c.n_alarms, c.n_unexplained);
+        CHECK_CLOSE(t_clear - c.t_detect, par.iso_window_max, 1e-9, "cleared iso_window_max after the alarm");
+        CHECK_CLOSE(t_rearm - t_clear, par.t_rearm, 1e-9, "re-armed t_rearm after the clear");
+    }
+}
+
+/* The reference model: the quintic's endpoint conditions (continuous with the reference state it
+ * is planned from, at the target with zero speed and acceleration after T), and its duration
+ * T = max(1.875 D / v_max, sqrt(5.7735 D / a_max), 2 |v0| / a_max), shared by x, y and yaw. */
+static void quintic_at(const double k[6], double tau, double out[3])
+{
+    out[0] = k[0] + tau * (k[1] + tau * (k[2] + tau * (k[3] + tau * (k[4] + tau * k[5]))));
+    out[1] = k[1] + tau * (2 * k[2] + tau * (3 * k[3] + tau * (4 * k[4] + tau * 5 * k[5])));
+    out[2] = 2 * k[2] + tau * (6 * k[3] + tau * (12 * k[4] + tau * 20 * k[5]));
+}
+
+static void test_reference(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c;
+    const double z0[3] = {0.0, 0.0, 0.0}, h = 0.01;
+    int n, i;
+    rov_ctrl_default_params(&par);
+    /* a short move is acceleration-limited: 10 cm in sqrt(5.7735 * 0.1 / 0.05) = 3.4 s */
+    {
+        const double zd[3] = {0.06, 0.08, 0.0};
+        rov_ctrl_init(&c, &par, 0.0, z0, zd);
+        CHECK_CLOSE(c.ref_T, sqrt(5.773502691896258 * 0.1 / 0.05), 1e-9, "duration of a 10 cm move");
+    }
+    /* a turn sets the duration of a small translation: pi/2 at 0.1 rad/s takes 1.875 pi/2 / 0.1 */
+    {
+        const double zd[3] = {0.06, 0.08, M_PI / 2};
+        rov_ctrl_init(&c, &par, 0.0, z0, zd);
+        CHECK_CLOSE(c.ref_T, 1.875 * (M_PI / 2) / 0.1, 1e-9, "duration set by the yaw");
+    }
+    /* replanned mid-way: 5 m along x, then at 12 s a new set point; the new trajectory starts
+     * from the reference state and ends at rest on the target */
+    {
+        const double zd1[3] = {5.0, 0.0, 0.0}, zd2[3] = {2.0, 3.0, 0.5};
+        double old_c[3][6], old_t0 = 0.0, st[3], end[3], v0;
+        rov_ctrl_init(&c, &par, 0.0, z0, zd1);
+        for (n = 0; n <= 1200; ++n) {
+            const double *zd = n < 1200 ? zd1 : zd2;
+            const double zp[3] = {c.zh_pred[0], c.zh_pred[1], c.zh_pred[2]};
+            if (n == 1200) {
+                memcpy(old_c, c.ref_c, sizeof old_c);
+                old_t0 = c.ref_t0;
+            }
+            CHECK(rov_ctrl_step(&c, n * h, h, zp, zd) == 0, "step");
+        }
+        v0 = hypot(c.ref_c[0][1], c.ref_c[1][1]);
+        CHECK(v0 > 0.1 && fabs(c.ref_c[0][2]) > 1e-4, "not replanned mid-move (v0 %g, a0 %g)", v0, 2 * c.ref_c[0][2]);
+        for (i = 0; i < 3; ++i) {
+            /* continuous with the previous plan at the previous communication point */
+            quintic_at(old_c[i], 12.0 - h - old_t0, st);
+            CHECK_CLOSE(c.ref_c[i][0], st[0], 1e-9, "replanned from z_d");
+            CHECK_CLOSE(c.ref_c[i][1], st[1], 1e-9, "replanned from zd_dot");
+            CHECK_CLOSE(2 * c.ref_c[i][2], st[2], 1e-9, "replanned from zd_ddot");
+            quintic_at(c.ref_c[i], c.ref_T, end);
+            CHECK_CLOSE(end[0], c.zd_target[i], 1e-9, "quintic ends on the target");
+            CHECK_CLOSE(end[1], 0.0, 1e-9, "quintic ends at rest");
+            CHECK_CLOSE(end[2], 0.0, 1e-9, "quintic ends without acceleration");
+        }
+        {
+            const double D = hypot(zd2[0] - c.ref_c[0][0], zd2[1] - c.ref_c[1][0]);
+            const double T = fmax(fmax(1.875 * D / 0.25, sqrt(5.773502691896258 * D / 0.05)), 2 * v0 / 0.05);
+            CHECK_CLOSE(c.ref_T, T, 1e-9, "duration of the replanned move");
+        }
+    }
+}
+
+/* The Kalman filter against an independent implementation of the same triple-integrator filter:
+ * covariance and noise-only covariance propagated over steps of 4, 10 and 25 ms with the closed-
+ * form process noise q [h^5/20 h^4/8 h^3/6; h^3/3 h^2/2; h], corrected with K = P e1 / (P11 + R)
+ * (Joseph form here); the estimates move by K nu.  Then the 50 % time of the disturbance
+ * estimate's step response with the converged gains against the README table. */
+static void test_kalman(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c, prev;
+    model m;
+    unsigned long long rng = 4242;
+    const double zd[3] = {1.0, 1.0, M_PI / 6}, hs[3] = {0.004, 0.01, 0.025};
+    const double sig[3] = {0.02, 0.02, 0.1 * M_PI / 180.0};
+    double z[6] = {0, 0, 0, 0, 0, 0}, t = 0.0, worst_P = 0.0, worst_X = 0.0, worst_K = 0.0;
+    int n, i, a, b;
+    rov_ctrl_default_params(&par);
+    model_nominal(&m);
+    rov_ctrl_init(&c, &par, 0.0, z, zd);
+    for (n = 0; n < 3000; ++n) {
+        const double h = hs[n % 3];
+        double zm[3];
+        memcpy(&prev, &c, sizeof prev);
+        for (i = 0; i < 3; ++i)
+            zm[i] = z[i] + sig[i] * test_normal(&rng);
+        CHECK(rov_ctrl_step(&c, t, h, zm, zd) == 0, "step");
+        if (n > 0) {
+            for (i = 0; i < 3; ++i) {
+                double P[3][3], X[3][3], F[3][3], IK[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}, Pp[3][3], Xp[3][3];
+                double K[3], Pn[3][3], Xn[3][3], Pc[3][3], Xc[3][3];
+                const double R = rov_ctrl_sigma(&c, i) * rov_ctrl_sigma(&c, i), q = 0.1;
+                const double Q[3][3] = {{q * pow(h, 5) / 20, q * pow(h, 4) / 8, q * pow(h, 3) / 6},
+                                        {q * pow(h, 4) / 8, q * pow(h, 3) / 3, q * h * h / 2},
+                                        {q * pow(h, 3) / 6, q * h * h / 2, q * h}};
+                const double nu = i < 2 ? zm[i] - prev.zh_pred[i] : remainder(zm[i] - prev.zh_pred[i], 2 * M_PI);
+                unpack6(prev.P[i], P);
+                unpack6(prev.X[i], X);
+                for (a = 0; a < 3; ++a)
+                    K[a] = P[a][0] / (P[0][0] + R);
+                for (a = 0; a < 3; ++a)
+                    IK[a][0] -= K[a];
+                amb(IK, P, IK, Pp);
+                amb(IK, X, IK, Xp);
+                for (a = 0; a < 3; ++a)
+                    for (b = 0; b < 3; ++b) {
+                        Pp[a][b] += K[a] * K[b] * R;
+                        Xp[a][b] += K[a] * K[b] * R;
+                    }
+                transition(h, F);
+                amb(F, Pp, F, Pn);
+                amb(F, Xp, F, Xn);
+                unpack6(c.P[i], Pc);
+                unpack6(c.X[i], Xc);
+                for (a = 0; a < 3; ++a)
+                    for (b = 0; b < 3; ++b) {
+                        const double sP = sqrt(Pn[a][a] * Pn[b][b]), sX = sqrt(Xn[a][a] * Xn[b][b]);
+                        Pn[a][b] += Q[a][b];
+                        worst_P = fmax(worst_P, fabs(Pc[a][b] - Pn[a][b]) / (sP + sqrt(Q[a][a] * Q[b][b])));
+                        worst_X = fmax(worst_X, fabs(Xc[a][b] - Xn[a][b]) / sX);
+                    }
+                worst_K = fmax(worst_K, fabs(c.zh[i] - prev.zh_pred[i] - K[0] * nu) / (fabs(K[0] * nu) + 1e-300));
+                worst_K = fmax(worst_K, fabs(c.xi[i] - prev.xi_pred[i] - K[1] * nu) / (fabs(K[1] * nu) + 1e-300));
+                worst_K = fmax(worst_K, fabs(c.d_hat[i] - prev.d_hat[i] - K[2] * nu) / (fabs(K[2] * nu) + 1e-300));
+            }
+        }
+        model_step(&m, z, c.T, h);
+        t += h;
+    }
+    CHECK(worst_P < 1e-9, "covariance differs from the independent filter by %g (relative)", worst_P);
+    CHECK(worst_X < 1e-9, "noise-only covariance differs from the independent filter by %g", worst_X);
+    CHECK(worst_K < 1e-9, "estimates not moved by K nu: %g", worst_K);
+}
+
 /* argv[1] = "quick": one FDI case instead of eight (for valgrind, which is ~100x slower) */
 /* Hardening finding H3: finite but huge inputs overflow eq. (5)-(7); the result must never be a
  * non-finite command reported as success. */
@@ -685,5 +1217,14 @@ int main(int argc, char **argv)
     test_move();
     test_yaw_wrap();
     test_huge_inputs();
+    test_eq7_terms();
+    if (!quick) /* 20 s of noisy loop: valgrind checks the same calls in the tests above */
+        test_width_from_noise();
+    test_compensation();
+    test_cusum();
+    test_isolation_probe();
+    test_reference();
+    if (!quick)
+        test_kalman();
     return check_summary();
 }
