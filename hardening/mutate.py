@@ -46,8 +46,10 @@ TIMEOUT_S = 300
 TESTS: dict[str, list[str]] = {
     "controller_c/": ["tests/test_controller_core.py::test_controller_core_c_unit_tests[gcc]"],
     "plant_c/": ["tests/test_plant_core.py::test_plant_core_c_unit_tests[gcc]"],
-    "fmus/common/": ["tests/test_fmi_conformance.py", "tests/test_fmi_misuse.py", "tests/test_fmi_state.py"],
-    "cosim/master.py": ["tests/test_cosim_master.py"],
+    "fmus/common/": ["tests/test_fmi_conformance.py", "tests/test_fmi_misuse.py", "tests/test_fmi_state.py",
+                     # builds a model of its own from the (mutated) fmus/common: tunable parameters
+                     "tests/test_fmi_build.py::test_a_new_model_is_built_from_its_spec_and_glue"],
+    "cosim/master.py": ["tests/test_cosim_master.py", "tests/test_cosim_engines.py", "tests/test_cosim_mission.py"],
 }
 
 
@@ -103,7 +105,7 @@ def first_failure(output: str) -> str:
     return f"{test} {check}".strip()
 
 
-def apply_and_test(m: Mutant, build_dir: Path) -> tuple[str, str]:
+def apply_and_test(m: Mutant, build_dir: Path, tests: list[str] | None = None) -> tuple[str, str]:
     path = ROOT / m.file
     original = path.read_text()
     if original.count(m.pattern) != 1:
@@ -118,7 +120,7 @@ def apply_and_test(m: Mutant, build_dir: Path) -> tuple[str, str]:
             if rc != 0:
                 return "killed", "build fails"
             env["ROV_FMU_DIR"] = str(build_dir)
-        rc, out = run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests_for(m.file)], env)
+        rc, out = run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *(tests or tests_for(m.file))], env)
     finally:
         path.write_text(original)
     if rc == 0:
@@ -131,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("ids", nargs="*", help="mutant ids or id prefixes (default: all)")
     ap.add_argument("--mutants", type=Path, default=MUTANTS)
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--tests", nargs="+", help="run these pytest ids instead of the file's default tests")
     args = ap.parse_args(argv)
     mutants = load(args.mutants)
     if args.ids:
@@ -144,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for m in mutants:
             t0 = time.monotonic()
-            status, detail = apply_and_test(m, build_dir)
+            status, detail = apply_and_test(m, build_dir, args.tests)
             counts[status] = counts.get(status, 0) + 1
             print(f"{status:11s} {m.id:24s} {time.monotonic() - t0:6.1f} s  {detail}", flush=True)
     finally:

@@ -941,7 +941,11 @@ static void test_isolation_probe(void)
                 CHECK(c.isolation_confidence > 0.99, "confidence %g", c.isolation_confidence);
                 CHECK_CLOSE(c.fault_estimate, T_before + 1500.0 * sgn, 1.0, "fault estimate = T_cmd + dT");
                 if (!reconf) {
+                    /* without reconfiguration the estimate stays the command plus the residual */
                     CHECK(!c.reconfigured && c.T[k - 1] != 0.0, "reconfigured with reconfig_enabled 0");
+                    T_before = c.T_model[k - 1];
+                    probe_step(&c);
+                    CHECK_CLOSE(c.fault_estimate, T_before + 1500.0 * sgn, 5.0, "fault estimate after isolation");
                     continue;
                 }
                 {
@@ -984,6 +988,51 @@ static void test_isolation_probe(void)
         CHECK_CLOSE(t_clear - c.t_detect, par.iso_window_max, 1e-9, "cleared iso_window_max after the alarm");
         CHECK_CLOSE(t_rearm - t_clear, par.t_rearm, 1e-9, "re-armed t_rearm after the clear");
     }
+}
+
+/* Saturation keeps the direction of the demanded force: only the demanded part of the free
+ * thrusters is scaled, by sat_scale, around what the fixed thruster needs (T1 at 500 N needs
+ * 500 N (1, -1, -1, 1), the null vector of K). */
+static void test_saturation_direction(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, sat, free;
+    const double n[4] = {1.0, -1.0, -1.0, 1.0};
+    int k;
+    rov_ctrl_default_params(&par);
+    settled(&c0, &par);
+    memcpy(&sat, &c0, sizeof sat);
+    set_ref(&sat, 0, -20.0, -1.0, -1.0); /* far behind and leaving: more than T_max can give */
+    sat.ref_c[2][0] += 1.0;
+    memcpy(&free, &sat, sizeof free);
+    free.par.T_max = 1e9;
+    probe_step(&sat);
+    probe_step(&free);
+    CHECK(sat.sat_scale < 0.9 && free.sat_scale == 1.0, "scales %g %g", sat.sat_scale, free.sat_scale);
+    for (k = 1; k < 4; ++k)
+        CHECK_CLOSE(sat.T[k] - 500.0 * n[k], sat.sat_scale * (free.T[k] - 500.0 * n[k]), 1e-6,
+                    "saturated command = the fixed part + sat_scale x the demanded part");
+    CHECK_CLOSE(sat.T[0], 500.0, 1e-6, "T1 held under saturation");
+}
+
+/* A sensor glitch does not inflate the noise estimate: second differences beyond 4 std are
+ * clipped (README "Measurement noise from the measurements"). */
+static void test_noise_glitch(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c;
+    const double zd[3] = {1.0, 1.0, M_PI / 6};
+    double s0;
+    int n;
+    rov_ctrl_default_params(&par);
+    noisy_settled(&c, &par);
+    s0 = rov_ctrl_sigma(&c, 0);
+    for (n = 0; n < 3; ++n) {
+        double zm[3] = {c.zh_pred[0] + (n == 0 ? 0.5 : 0.0), c.zh_pred[1], c.zh_pred[2]};
+        CHECK(rov_ctrl_step(&c, c.t, 0.01, zm, zd) == 0, "step");
+    }
+    CHECK(fabs(rov_ctrl_sigma(&c, 0) / s0 - 1.0) < 0.1, "a 0.5 m glitch moved the noise estimate from %g to %g m",
+          s0, rov_ctrl_sigma(&c, 0));
 }
 
 /* The reference model: the quintic's endpoint conditions (continuous with the reference state it
@@ -1224,6 +1273,8 @@ int main(int argc, char **argv)
     test_cusum();
     test_isolation_probe();
     test_reference();
+    test_saturation_direction();
+    test_noise_glitch();
     if (!quick)
         test_kalman();
     return check_summary();

@@ -367,6 +367,14 @@ static void test_fault_values(void)
     rov_plant_actual_thrust(&m, 70.0 + 400.0, T);
     CHECK_CLOSE(T[1], -1000.0, 1e-9, "settles at T-bar");
     CHECK(T[0] == 0.0 && T[2] == 0.0 && T[3] == 0.0, "only the faulty thruster changes");
+    /* T_j(t_j^-) is the thrust that acted, so a command beyond T_max latches T_max: eq. (12)
+     * starts where the thruster was, without a jump */
+    rov_plant_init(&m, &par, 0.0);
+    m.T_cmd[1] = -5000.0;
+    rov_plant_update_fault(&m, 70.0);
+    CHECK(m.T_pre == -3000.0, "latched an unsaturated command: %g", m.T_pre);
+    rov_plant_actual_thrust(&m, 70.0, T);
+    CHECK(T[1] == -3000.0, "eq. (12) jumps at t_j from a saturated command: %g", T[1]);
 }
 
 /* Reference for the split test: plain fixed steps that land exactly on t_j. */
