@@ -21,8 +21,9 @@ comments.  Which tests run follows from the file:
 * ``cosim/master.py``: the master's tests.
 
 Every test command runs with ``pytest -x`` and a timeout (a mutant that hangs is killed).  The
-file is restored in a ``finally`` (also on Ctrl-C), and a mutant's build failure counts as killed
-by the compiler.
+file is restored in a ``finally`` (also on Ctrl-C).  A mutant that does not compile (with the
+project's -Werror flags, e.g. a variable left unused) is reported ``invalid`` and counts as neither
+killed nor survived: it tests the compiler, not the tests.
 """
 
 from __future__ import annotations
@@ -118,13 +119,15 @@ def apply_and_test(m: Mutant, build_dir: Path, tests: list[str] | None = None) -
             rc, out = run([PY, "fmus/build.py", "--out", str(build_dir), "--native-only", "--fmi", "2",
                            "--force"])
             if rc != 0:
-                return "killed", "build fails"
+                return "invalid", "the mutant does not build"
             env["ROV_FMU_DIR"] = str(build_dir)
         rc, out = run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *(tests or tests_for(m.file))], env)
     finally:
         path.write_text(original)
     if rc == 0:
         return "survived", ""
+    if "FAIL " not in out and ("error:" in out or "Error:" in out) and "failed:\n" in out:
+        return "invalid", "the mutant does not compile"  # the C test wrappers assert the build
     return "killed", first_failure(out) or f"rc {rc}"
 
 
@@ -133,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("ids", nargs="*", help="mutant ids or id prefixes (default: all)")
     ap.add_argument("--mutants", type=Path, default=MUTANTS)
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--table", type=Path, help="also write the results as a Markdown table to this file")
     ap.add_argument("--tests", nargs="+", help="run these pytest ids instead of the file's default tests")
     args = ap.parse_args(argv)
     mutants = load(args.mutants)
@@ -143,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m.id:24s} {m.file:32s} {m.what}")
         return 0
     counts: dict[str, int] = {}
+    rows: list[str] = ["| mutant | file | what it changes | result | first failure (test, C check) |",
+                       "|---|---|---|---|---|"]
     build_dir = Path(tempfile.mkdtemp(prefix="rov-mutate-"))
     try:
         for m in mutants:
@@ -150,12 +156,16 @@ def main(argv: list[str] | None = None) -> int:
             status, detail = apply_and_test(m, build_dir, args.tests)
             counts[status] = counts.get(status, 0) + 1
             print(f"{status:11s} {m.id:24s} {time.monotonic() - t0:6.1f} s  {detail}", flush=True)
+            cell = detail.replace("|", "\\|").replace(str(ROOT) + "/", "")
+            rows.append(f"| `{m.id}` | `{m.file}` | {m.what} | {status} | {cell} |")
     finally:
         shutil.rmtree(build_dir, ignore_errors=True)
+    if args.table is not None:
+        args.table.write_text("\n".join(rows) + "\n")
     total = sum(counts.values())
     killed = counts.get("killed", 0)
     print(f"{killed}/{total} killed, " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
-    return 0 if counts.get("not-applied", 0) == 0 else 1
+    return 0 if counts.get("not-applied", 0) == 0 and counts.get("invalid", 0) == 0 else 1
 
 
 if __name__ == "__main__":
