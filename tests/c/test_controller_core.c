@@ -1098,6 +1098,22 @@ static void test_reference(void)
             CHECK_CLOSE(c.ref_T, T, 1e-9, "duration of the replanned move");
         }
     }
+    /* stopped at speed where the reference is: no distance left, the duration is the room to
+     * brake, 2 |v0| / a_max */
+    {
+        const double zd1[3] = {5.0, 0.0, 0.0};
+        double v0 = 0.0;
+        rov_ctrl_init(&c, &par, 0.0, z0, zd1);
+        for (n = 0; n <= 1200; ++n) {
+            const double zp[3] = {c.zh_pred[0], c.zh_pred[1], c.zh_pred[2]};
+            const double stop[3] = {c.z_d[0], c.z_d[1], c.z_d[2]};
+            if (n == 1200)
+                v0 = hypot(c.zd_dot[0], c.zd_dot[1]);
+            CHECK(rov_ctrl_step(&c, n * h, h, zp, n < 1200 ? zd1 : stop) == 0, "step");
+        }
+        CHECK(v0 > 0.1, "not moving: %g m/s", v0);
+        CHECK_CLOSE(c.ref_T, 2.0 * v0 / par.ref_a_max, 1e-9, "duration of a stop at speed");
+    }
 }
 
 /* The Kalman filter against an independent implementation of the same triple-integrator filter:
