@@ -903,6 +903,23 @@ static void test_cusum(void)
     }
 }
 
+/* The baseline follows what stays below the allowance over base_tau: a held 400 N yaw residual
+ * decays as (1 - h / base_tau)^n. */
+static void test_baseline(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c0, c;
+    int n;
+    rov_ctrl_default_params(&par);
+    settled(&c0, &par);
+    memcpy(&c, &c0, sizeof c);
+    c.d_hat[2] = c.d_base[2] + 400.0 * par.d_a / par.p6;
+    for (n = 0; n < 100; ++n)
+        probe_step(&c);
+    CHECK(!c.fault_detected, "400 N alarmed");
+    CHECK_CLOSE(c.r_sbc[2], 400.0 * pow(1.0 - 0.01 / par.base_tau, 100), 0.05, "baseline low-pass over base_tau");
+}
+
 /* Isolation of a residual r = dT K_k held constant: each thruster, each sign, decided exactly
  * iso_window_min after the alarm; the fault estimate; reconfiguration drops the thruster and keeps
  * the estimate current; a yaw-only residual and a two-thruster one are cleared as unexplained
@@ -967,6 +984,50 @@ static void test_isolation_probe(void)
                     }
                 }
             }
+    /* at the design point's noise a 600 N fault of T2 alarms (C over kappa) but its S and B
+     * (600 N) are within 2 std of their noise (d_hat1,2 at 2 cm): no thruster is declared on a
+     * sign noise could have made, the alarm is cleared as unexplained */
+    {
+        rov_ctrl cn;
+        const double dT[4] = {0.0, 600.0, 0.0, 0.0};
+        noisy_settled(&cn, &par);
+        set_residual(&cn, dT);
+        for (n = 0; n < 200; ++n)
+            probe_step(&cn);
+        CHECK(cn.n_alarms == 1 && cn.fault_thruster == 0 && cn.n_unexplained == 1,
+              "600 N under noise: alarms %d, isolated T%d, unexplained %d", cn.n_alarms, cn.fault_thruster,
+              cn.n_unexplained);
+    }
+    /* each of S and B is tested against its own noise: with 5 cm in x and 0.5 cm in y at a yaw of
+     * 0, S (x) is noisier than B (y); a fault between 2 std of B and 2 std of S alarms and is not
+     * declared */
+    {
+        rov_ctrl cn;
+        model mm;
+        unsigned long long rng = 99;
+        const double zd[3] = {1.0, 1.0, 0.0};
+        double z[6] = {0, 0, 0, 0, 0, 0}, dT[4] = {0.0, 0.0, 0.0, 0.0}, vx, vy, sd_S, sd_B;
+        model_nominal(&mm);
+        rov_ctrl_init(&cn, &par, 0.0, z, zd);
+        for (n = 0; n < 2000; ++n) {
+            const double zm[3] = {z[0] + 0.05 * test_normal(&rng), z[1] + 0.005 * test_normal(&rng),
+                                  z[2] + 0.1 * M_PI / 180 * test_normal(&rng)};
+            CHECK(rov_ctrl_step(&cn, n * 0.01, 0.01, zm, zd) == 0, "step");
+            model_step(&mm, z, cn.T, 0.01);
+        }
+        vx = cn.X[0][5] * par.p1 * par.p1;
+        vy = cn.X[1][5] * par.p1 * par.p1;
+        sd_S = sqrt(vx) / SQ; /* S = Tx / cos a, B = Ty / sin a at a yaw of 0 */
+        sd_B = sqrt(vy) / SQ;
+        CHECK(2.0 * sd_B < 600.0 && 2.0 * sd_S > 700.0, "noise std of S %g N, B %g N", sd_S, sd_B);
+        dT[1] = 0.5 * (600.0 + 2.0 * sd_S);
+        set_residual(&cn, dT);
+        for (n = 0; n < 200; ++n)
+            probe_step(&cn);
+        CHECK(cn.n_alarms == 1 && cn.fault_thruster == 0 && cn.n_unexplained == 1,
+              "%g N with S in its noise: alarms %d, isolated T%d, unexplained %d", dT[1], cn.n_alarms,
+              cn.fault_thruster, cn.n_unexplained);
+    }
     /* not a single-thruster fault: a pure yaw moment, and T1 + T2 at 1500 N and 750 N (confidence
      * 0.75 < 0.8 although T1's signature explains 86 % of it) */
     for (k = 0; k < 2; ++k) {
@@ -1287,6 +1348,7 @@ int main(int argc, char **argv)
         test_width_from_noise();
     test_compensation();
     test_cusum();
+    test_baseline();
     test_isolation_probe();
     test_reference();
     test_saturation_direction();
