@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -96,13 +97,27 @@ def run(cmd: list[str], env: dict[str, str] | None = None) -> tuple[int, str]:
     return proc.returncode, proc.stdout + proc.stderr
 
 
+def c_function_at(path: Path, line: int) -> str:
+    """The C test function a failed check's line belongs to (the last definition above it)."""
+    name = ""
+    for ln in path.read_text().splitlines()[:line]:
+        m = re.match(r"static \w+ (test_\w+)\(", ln)
+        if m:
+            name = m.group(1)
+    return name
+
+
 def first_failure(output: str) -> str:
-    """The failing test id and the first failed C check, for the report."""
+    """The failing test id and the first failed C check (with its C test function)."""
     test = next((ln.split(" ", 1)[1].split(" - ")[0] for ln in output.splitlines()
                  if ln.startswith("FAILED ")), "")
     check = next((ln.strip() for ln in output.splitlines() if "FAIL " in ln and ".c:" in ln), "")
     if check:
-        check = check[check.index("FAIL "):][:160]
+        check = check[check.index("FAIL "):]
+        m = re.match(r"FAIL (\S+\.c):(\d+): ", check)
+        if m and Path(m.group(1)).is_file():
+            check = f"{c_function_at(Path(m.group(1)), int(m.group(2)))}: {check[m.end():]}"
+        check = check[:140]
     return f"{test} {check}".strip()
 
 
