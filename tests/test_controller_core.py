@@ -2,7 +2,9 @@
 
 tests/c/test_controller_core.c checks parameter checks, the thrust map, allocation and saturation,
 the step contract, the observer against a model integrated in the test itself, and detection,
-isolation and reconfiguration of every thruster.  It is built with the project's warning flags
+isolation and reconfiguration of every thruster, and what each term of eq. (6)-(7), the filter, the
+detector, the isolation and the reference model is for, against the design values of
+controller_c/README.md (docs/mutation.md lists the single-term mutants they kill).  It is built with the project's warning flags
 (any warning fails the build), with gcc and clang, and once more under AddressSanitizer and
 UndefinedBehaviorSanitizer; valgrind runs it too when installed.
 """

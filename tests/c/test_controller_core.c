@@ -6,7 +6,13 @@
  * velocities recovered without differentiation, a constant disturbance estimated), the noise
  * estimate and the gains and covariances that follow from it, detection/isolation/reconfiguration
  * of a stuck thruster of every index, an unexplained disturbance cleared before a real fault, the
- * reference model of a move (limits, arrival, detection kept armed).
+ * reference model of a move (limits, arrival, detection kept armed).  Then what each term is for
+ * (docs/mutation.md: a mutation of any single term fails one of these): eq. (6)-(7) term by term
+ * by one-step probes with zero innovation, the noise-widened boundary layer, the baseline and
+ * K^T/4 compensation and the Q-filter, consistent saturation, the CUSUM's delays and allowance,
+ * the baseline's low-pass, isolation of each thruster and sign and the unexplained cases,
+ * reconfiguration, the quintic's endpoint conditions and durations, and the Kalman filter against
+ * an independent implementation and the closed form of its step response.
  * Built and run by tests/test_controller_core.py; one line per failed check, exit 1 on failure.
  */
 #include "rov_controller.h"
