@@ -356,3 +356,25 @@ def test_a_horizon_that_is_no_number_of_steps_is_a_cosim_error(stop: float) -> N
         m = Master([ctrl, plant], ROV_CONNECTIONS, order=["controller", "plant"])
         with pytest.raises(CosimError):
             m.run(stop, 1e-300 if stop == 1e308 else 0.01)
+
+
+def test_a_failure_is_timed_from_the_start_time() -> None:
+    """A run that starts at 10 s and fails at its 50th step failed at 10.5 s, not at 0.5 s."""
+    raised = FMUError("controller", "law")
+
+    def law_failing(t: float, x: float) -> float:
+        if t >= 10.5 - 1e-12:
+            raise raised
+        return law(t, x)
+    r, _ = _run("gauss-seidel", law_fn=law_failing, start=10.0, stop=12.0)
+    assert not r.completed and r.steps_done == 50 and r.time[-1] == pytest.approx(10.5)
+    assert raised.time == pytest.approx(10.5) and "at t=10.5 s" in r.stop_message()
+
+
+@pytest.mark.parametrize("record_every", [0, -3, 2.5, True])
+def test_a_recording_interval_that_is_no_whole_number_of_steps_is_refused(record_every: object) -> None:
+    ctrl = LawController(law)
+    with FMUComponent(PLANT_FMU, "plant") as plant, ctrl:
+        m = Master([ctrl, plant], ROV_CONNECTIONS, order=["controller", "plant"])
+        with pytest.raises(CosimError, match="record_every must be a whole number >= 1"):
+            m.run(1.0, 0.01, record_every=record_every)  # type: ignore[arg-type]
