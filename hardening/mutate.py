@@ -172,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             counts[status] = counts.get(status, 0) + 1
             print(f"{status:11s} {m.id:24s} {time.monotonic() - t0:6.1f} s  {detail}", flush=True)
             cell = detail.replace("|", "\\|").replace(str(ROOT) + "/", "")
-            rows.append(f"| `{m.id}` | `{m.file}` | {m.what} | {status} | {cell} |")
+            what = m.what.replace("|", "\\|")
+            rows.append(f"| `{m.id}` | `{m.file}` | {what} | {status} | {cell} |")
     finally:
         shutil.rmtree(build_dir, ignore_errors=True)
     if args.table is not None:
