@@ -765,7 +765,24 @@ static void fdi_update(rov_ctrl *c, double t, double h)
 
     /* the yaw-moment residual's noise from the noise-only covariance of d_hat3 */
     c->sigma_C = par->p6 / par->d_a * sqrt(c->X[2][5]);
-    residual_sbc(c, r);
+    if (!c->fault_detected) {
+        if (!c->armed) {
+            if (t < c->t_armed - ROV_WINDOW_EPS) {
+                residual_sbc(c, r);
+                return;
+            }
+            /* arming: the present estimate is the fault-free baseline */
+            c->armed = 1;
+            c->cusum[0] = c->cusum[1] = 0.0;
+            for (i = 0; i < 3; ++i)
+                c->d_base[i] = c->d_hat[i];
+        } else {
+            const double g = h / par->base_tau < 1.0 ? h / par->base_tau : 1.0;
+            for (i = 0; i < 3; ++i)
+                c->d_base[i] += g * (c->d_hat[i] - c->d_base[i]);
+        }
+    }
+    residual_sbc(c, r); /* against the baseline as it is now */
     if (c->fault_thruster != 0) {
         const int k0 = c->fault_thruster - 1;
         const double dT = dot_col(r, k0) / 3.0;
@@ -779,36 +796,17 @@ static void fdi_update(rov_ctrl *c, double t, double h)
         return;
     }
     if (!c->fault_detected) {
-        if (!c->armed) {
-            if (t < c->t_armed - ROV_WINDOW_EPS)
-                return;
-            /* arming: the present estimate is the fault-free baseline */
-            c->armed = 1;
-            c->cusum[0] = c->cusum[1] = 0.0;
-            for (i = 0; i < 3; ++i)
-                c->d_base[i] = c->d_hat[i];
-            residual_sbc(c, r);
-        } else {
-            const double g = h / par->base_tau < 1.0 ? h / par->base_tau : 1.0;
-            for (i = 0; i < 3; ++i)
-                c->d_base[i] += g * (c->d_hat[i] - c->d_base[i]);
-            residual_sbc(c, r);
-        }
-        {
-            /* two-sided CUSUM on C, in N s so that its threshold does not depend on the step */
-            const double ks = par->detect_kappa_sigma * c->sigma_C;
-            const double kappa = par->detect_kappa > ks ? par->detect_kappa : ks;
-            c->cusum[0] += (r[2] - kappa) * h;
-            c->cusum[1] += (-r[2] - kappa) * h;
-            for (i = 0; i < 2; ++i)
-                if (c->cusum[i] < 0.0)
-                    c->cusum[i] = 0.0;
-            c->h_detect = par->detect_h;
-            if (c->cusum[0] > c->h_detect || c->cusum[1] > c->h_detect)
-                raise_alarm(c, t);
-            else
-                return;
-        }
+        /* two-sided CUSUM on C, in N s so that its threshold does not depend on the step */
+        const double ks = par->detect_kappa_sigma * c->sigma_C;
+        const double kappa = par->detect_kappa > ks ? par->detect_kappa : ks;
+        c->cusum[0] += (r[2] - kappa) * h;
+        c->cusum[1] += (-r[2] - kappa) * h;
+        for (i = 0; i < 2; ++i)
+            if (c->cusum[i] < 0.0)
+                c->cusum[i] = 0.0;
+        if (c->cusum[0] <= par->detect_h && c->cusum[1] <= par->detect_h)
+            return;
+        raise_alarm(c, t);
     }
 
     {
@@ -1011,7 +1009,7 @@ int rov_ctrl_finite(const rov_ctrl *c)
            && isfinite(c->t_armed) && isfinite(c->t_detect) && isfinite(c->t_isolate)
            && isfinite(c->fault_estimate) && isfinite(c->isolation_confidence)
            && all_finite(c->J, ROV_CTRL_NT) && isfinite(c->E_iso) && all_finite(c->d_base, 3)
-           && all_finite(c->r_sbc, 3) && all_finite(c->r_iso, 3) && isfinite(c->r_iso_peak2) && isfinite(c->t_grow) && all_finite(c->cusum, 2) && isfinite(c->h_detect)
+           && all_finite(c->r_sbc, 3) && all_finite(c->r_iso, 3) && isfinite(c->r_iso_peak2) && isfinite(c->t_grow) && all_finite(c->cusum, 2)
            && isfinite(c->sigma_C);
 }
 

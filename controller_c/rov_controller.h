@@ -130,7 +130,6 @@ typedef struct {
     double r_iso_peak2; /* largest |r_iso|^2 so far, and when it last grew */
     double t_grow;
     double cusum[2];    /* two-sided CUSUM on the yaw-moment residual C [N] */
-    double h_detect;    /* its threshold now [N] */
     double sigma_C;     /* noise std of the residual C [N] */
     /* ints together (an even number): no padding, so instance bytes are all defined */
     int started;      /* a step has been taken since init */

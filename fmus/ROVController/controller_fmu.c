@@ -208,7 +208,7 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     }
     if (m->c.n_alarms != was_alarms)
         fmu_log_event(ctx, "alarm at t = %.17g s (yaw-moment residual %g N, CUSUM threshold %g N s)",
-                      m->c.t_detect, m->c.r_sbc[2], m->c.h_detect);
+                      m->c.t_detect, m->c.r_sbc[2], m->c.par.detect_h);
     if (m->c.n_unexplained != was_unexplained)
         fmu_log_event(ctx, "alarm of t = %.17g s cleared at t = %.17g s: not a single-thruster fault "
                       "(confidence %.3f); detection re-armed after %g s", m->c.t_detect, t + h,
