@@ -269,13 +269,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
                 continue
             if key not in schema:
                 raise err(where, f"unknown key {key!r} (known: {', '.join(schema)})")
-            types = schema[key]
-            ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
-            if not ok:
-                word = "a number" if types == _Num else _TYPE_WORD[types[0]]
-                raise err(where, f"{key} must be {word}, not {type(value).__name__} {value!r}")
-            if isinstance(value, float) and not math.isfinite(value):
-                raise err(where, f"{key} must be finite, not {value}")
+            _check_entry(key, value, schema[key], err, where)
 
     exp, sp, cur, ini = tables["experiment"], tables["set_point"], tables["current"], tables["initial"]
     pert, flt, ev = tables["perturbation"], tables["fault"], tables["evaluation"]

@@ -73,6 +73,21 @@ def _c_literal(v: Variable) -> str:
     return str(int(v.start))
 
 
+def _unit_and_log_elements(root: ET.Element, units: list[str], generation: str) -> None:
+    """UnitDefinitions (with SI base units) and LogCategories, the same in both generations but for
+    the function prefix the categories' descriptions name."""
+    if units:
+        ud = ET.SubElement(root, "UnitDefinitions")
+        for u in units:
+            ue = ET.SubElement(ud, "Unit", {"name": u})
+            base = BASE_UNITS.get(u)
+            if base is not None:
+                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
+    lc = ET.SubElement(root, "LogCategories")
+    for name, desc in LOG_CATEGORIES:
+        ET.SubElement(lc, "Category", {"name": name, "description": desc.replace("fmi2", generation)})
+
+
 def _units(spec: ModelSpec) -> list[str]:
     return sorted({v.unit for v in spec.variables if v.unit})
 
@@ -128,18 +143,7 @@ def model_description(spec: ModelSpec, source_files: list[str]) -> str:
             "canRunAsynchronuously": "false",
         })
 
-    units = _units(spec)
-    if units:
-        ud = ET.SubElement(root, "UnitDefinitions")
-        for u in units:
-            ue = ET.SubElement(ud, "Unit", {"name": u})
-            base = BASE_UNITS.get(u)
-            if base is not None:
-                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
-
-    lc = ET.SubElement(root, "LogCategories")
-    for name, desc in LOG_CATEGORIES:
-        ET.SubElement(lc, "Category", {"name": name, "description": desc})
+    _unit_and_log_elements(root, _units(spec), "fmi2")
 
     de = spec.default_experiment
     ET.SubElement(root, "DefaultExperiment", {k: _fmt(de[k]) for k in
@@ -248,18 +252,7 @@ def model_description_fmi3(spec: ModelSpec) -> str:
             "providesEvaluateDiscreteStates": "false",
         })
 
-    units = sorted(set(_units(spec)) | {"s"})  # "s": the unit of time
-    if units:
-        ud = ET.SubElement(root, "UnitDefinitions")
-        for u in units:
-            ue = ET.SubElement(ud, "Unit", {"name": u})
-            base = BASE_UNITS.get(u)
-            if base is not None:
-                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
-
-    lc = ET.SubElement(root, "LogCategories")
-    for name, desc in LOG_CATEGORIES:
-        ET.SubElement(lc, "Category", {"name": name, "description": desc.replace("fmi2", "fmi3")})
+    _unit_and_log_elements(root, sorted(set(_units(spec)) | {"s"}), "fmi3")  # "s": the unit of time
 
     de = spec.default_experiment
     ET.SubElement(root, "DefaultExperiment", {k: _fmt(de[k]) for k in

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -270,3 +271,19 @@ def solo_run(unzipped: Path, drive: Callable[[Instance], np.ndarray], **params: 
         return drive(i)
     finally:
         i.free()
+
+
+def copy_checkout(dest: Path, untracked: bool = False) -> Path:
+    """The files of the checkout that a fresh clone has (git ls-files; ``untracked``: also the new,
+    not ignored files of the working tree) copied to dest. Skips the test outside a git checkout."""
+    import pytest
+    cmd = ["git", "ls-files", "-z"] + (["--cached", "--others", "--exclude-standard"] if untracked else [])
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode != 0:  # a copy without .git: what to copy is unknown
+        pytest.skip("not a git checkout (the files a clone has come from git ls-files)")
+    for name in filter(None, p.stdout.split("\0")):
+        src = ROOT / name
+        if src.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
+    return dest

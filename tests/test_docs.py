@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from fmi_support import copy_checkout
+
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python"}
@@ -78,15 +80,7 @@ def test_every_shell_and_python_block_is_marked_runnable_or_skipped_with_a_reaso
 def fresh_copy(dest: Path) -> Path:
     """The checkout as a clone has it (tracked and new, not ignored, files of the working tree), the
     FMUs bootstrap built, and the project's virtual environment linked in as .venv."""
-    p = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                       capture_output=True, text=True)
-    if p.returncode != 0:  # a copy without .git: what to copy is unknown
-        pytest.skip("not a git checkout (the files a clone has come from git ls-files)")
-    for name in filter(None, p.stdout.split("\0")):
-        src = ROOT / name
-        if src.is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / name)
+    copy_checkout(dest, untracked=True)
     (dest / "build").mkdir(exist_ok=True)
     for f in FMUS:
         shutil.copy2(ROOT / "build" / f, dest / "build" / f)

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from fmi_support import copy_checkout
+
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "build"
 SHIPPED = ("ROVPlant.fmu", "ROVController.fmu", "rov_system.ssp")
@@ -29,14 +31,7 @@ pytestmark = pytest.mark.skipif(not all((BUILD / f).is_file() for f in SHIPPED),
 
 def _tracked_copy(dest: Path, with_fmus: bool = True) -> Path:
     """The files git tracks (what a fresh clone has), plus (``with_fmus``) the FMUs bootstrap built."""
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True)
-    if files.returncode != 0:  # a copy without .git: what to copy is unknown
-        pytest.skip("not a git checkout (the files a clone has come from git ls-files)")
-    for name in filter(None, files.stdout.split("\0")):
-        src = ROOT / name
-        if src.is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / name)
+    copy_checkout(dest)
     if not (dest / "setup.py").exists() and (ROOT / "setup.py").exists():  # not yet committed
         shutil.copy2(ROOT / "setup.py", dest / "setup.py")
     if not with_fmus:
