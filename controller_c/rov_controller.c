@@ -37,6 +37,13 @@ static const double ROV_D0_STD[3] = {0.15, 0.15, 0.1};
 /* longest sample period of a sensor the controller is connected to [s]: a measurement unchanged
  * for this long is a new sample of a vehicle at rest, not a held one */
 #define ROV_MAX_SAMPLE_PERIOD 0.05
+/* At an alarm the translational filters' disturbance prior gets the std of ROV_ALARM_PRIOR times
+ * the acceleration the yaw residual implies, |C_r| / p1 (README "Before isolation").  A single
+ * thruster moves S and B by as much as C, so the world-axis acceleration is up to sqrt(2) |C_r| / p1;
+ * 2 covers that with margin and was the best of 1, 2, 4 on the design sweeps (post-fault deviation
+ * of stuck +-2000 N faults at 2 cm noise, max 0.47 / 0.54 m -> 0.32 / 0.39 m with iso_z 1.5 and
+ * iso_memory 0.1 s, 0 misisolations in 640 runs); 4 misisolated 1 in 40. */
+#define ROV_ALARM_PRIOR 2.0
 /* time constant of the compensation filter, in steps */
 #define ROV_QFILTER_STEPS 2.0
 /* quintic of a rest-to-rest move over T: peak speed 1.875 D/T, peak acceleration 5.7735 D/T^2 */
@@ -118,8 +125,8 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->t_rearm = 1.0;
     par->iso_window_min = 0.1;
     par->iso_window_max = 1.5;
-    par->iso_memory = 0.15;
-    par->iso_z = 2.0;
+    par->iso_memory = 0.1;
+    par->iso_z = 1.5;
     par->iso_confidence_min = 0.8;
     par->iso_explained_min = 0.8;
 
@@ -727,7 +734,7 @@ static void raise_alarm(rov_ctrl *c, double t)
      * force by |dT| too; the yaw channel saw it first.  Inflating the translational filters'
      * disturbance variance by that much lets them follow the jump at once instead of at the
      * pace their random-walk model expects (covariance reset on a detected change). */
-    const double a = c->r_sbc[2] / c->par.p1;
+    const double a = ROV_ALARM_PRIOR * c->r_sbc[2] / c->par.p1;
     int k;
     c->P[0][5] += a * a;
     c->P[1][5] += a * a;

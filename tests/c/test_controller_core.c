@@ -954,6 +954,23 @@ static void test_isolation_probe(void)
                 c.par.reconfig_enabled = reconf;
                 dT[k - 1] = 1500.0 * sgn;
                 set_residual(&c, dT);
+                if (reconf && k == 1) {
+                    /* the alarm step widens the translational disturbance prior by (2 C / p1)^2
+                     * (README "Before isolation"): against a twin without FDI, the same step */
+                    rov_ctrl off;
+                    double a;
+                    memcpy(&off, &c, sizeof off);
+                    off.par.fdi_enabled = 0;
+                    probe_step(&off);
+                    probe_step(&c);
+                    CHECK(c.fault_detected && c.t_detect == c0.t, "T1 %+d: no alarm at the first step", sgn);
+                    a = 2.0 * c.r_sbc[2] / par.p1;
+                    CHECK_CLOSE(c.P[0][5] - off.P[0][5], a * a, 1e-9 * a * a, "x prior widened by (2 C/p1)^2");
+                    CHECK_CLOSE(c.P[1][5] - off.P[1][5], a * a, 1e-9 * a * a, "y prior widened by (2 C/p1)^2");
+                    CHECK(c.P[2][5] == off.P[2][5], "yaw prior widened too");
+                    memcpy(&c, &c0, sizeof c);
+                    set_residual(&c, dT);
+                }
                 for (n = 0; n < 30 && c.fault_thruster == 0; ++n) {
                     T_before = c.T_model[k - 1];
                     probe_step(&c);
@@ -990,23 +1007,44 @@ static void test_isolation_probe(void)
                     }
                 }
             }
-    /* at the design point's noise a 600 N fault of T2 alarms (C over kappa) but its S and B
-     * (600 N) are within 2 std of their noise (d_hat1,2 at 2 cm): no thruster is declared on a
-     * sign noise could have made, the alarm is cleared as unexplained */
+    /* at twice the design point's position noise (4 cm; at 2 cm iso_z std of S and B is just the
+     * 500 N that alarms) a fault of T2 that alarms (C over kappa) but whose S and B are within
+     * iso_z std of their noise: no thruster is declared on a sign noise could have made, the alarm
+     * is cleared as unexplained */
     {
         rov_ctrl cn;
-        const double dT[4] = {0.0, 600.0, 0.0, 0.0};
-        noisy_settled(&cn, &par);
+        model mm;
+        unsigned long long rng = 777;
+        const double zd[3] = {1.0, 1.0, M_PI / 6};
+        double z[6] = {0, 0, 0, 0, 0, 0};
+        double dT[4] = {0.0, 0.0, 0.0, 0.0}, sd_S, sd_B, sd_min, kappa;
+        model_nominal(&mm);
+        rov_ctrl_init(&cn, &par, 0.0, z, zd);
+        noisy_loop(&cn, &mm, 0.0, 20.0, zd, z, 0.04, 0.1 * M_PI / 180.0, &rng);
+        {
+            /* as the controller computes them (README "Isolation"), at the settled yaw of 30 deg */
+            const double cph = cos(cn.zh[2]), sph = sin(cn.zh[2]);
+            const double vx = cn.X[0][5] * par.p1 * par.p1, vy = cn.X[1][5] * par.p1 * par.p1;
+            sd_S = sqrt(cph * cph * vx + sph * sph * vy) / SQ;
+            sd_B = sqrt(sph * sph * vx + cph * cph * vy) / SQ;
+        }
+        sd_min = sd_S < sd_B ? sd_S : sd_B;
+        kappa = par.detect_kappa > par.detect_kappa_sigma * cn.sigma_C ? par.detect_kappa
+                                                                        : par.detect_kappa_sigma * cn.sigma_C;
+        /* halfway between what alarms and what is significant */
+        dT[1] = 0.5 * (kappa + par.iso_z * sd_min);
+        CHECK(kappa + 20.0 < par.iso_z * sd_min, "no room between kappa %g N and iso_z std %g N", kappa,
+              par.iso_z * sd_min);
         set_residual(&cn, dT);
         for (n = 0; n < 200; ++n)
             probe_step(&cn);
         CHECK(cn.n_alarms == 1 && cn.fault_thruster == 0 && cn.n_unexplained == 1,
-              "600 N under noise: alarms %d, isolated T%d, unexplained %d", cn.n_alarms, cn.fault_thruster,
+              "%g N under noise: alarms %d, isolated T%d, unexplained %d", dT[1], cn.n_alarms, cn.fault_thruster,
               cn.n_unexplained);
     }
-    /* each of S and B is tested against its own noise: with 5 cm in x and 0.5 cm in y at a yaw of
-     * 0, S (x) is noisier than B (y); a fault between 2 std of B and 2 std of S alarms and is not
-     * declared */
+    /* each of S and B is tested against its own noise: with 15 cm in x and 0.5 cm in y at a yaw of
+     * 0, S (x) is noisier than B (y); a fault between iso_z std of B and iso_z std of S alarms and is
+     * not declared */
     {
         rov_ctrl cn;
         model mm;
@@ -1016,7 +1054,7 @@ static void test_isolation_probe(void)
         model_nominal(&mm);
         rov_ctrl_init(&cn, &par, 0.0, z, zd);
         for (n = 0; n < 2000; ++n) {
-            const double zm[3] = {z[0] + 0.05 * test_normal(&rng), z[1] + 0.005 * test_normal(&rng),
+            const double zm[3] = {z[0] + 0.15 * test_normal(&rng), z[1] + 0.005 * test_normal(&rng),
                                   z[2] + 0.1 * M_PI / 180 * test_normal(&rng)};
             CHECK(rov_ctrl_step(&cn, n * 0.01, 0.01, zm, zd) == 0, "step");
             model_step(&mm, z, cn.T, 0.01);
@@ -1025,8 +1063,11 @@ static void test_isolation_probe(void)
         vy = cn.X[1][5] * par.p1 * par.p1;
         sd_S = sqrt(vx) / SQ; /* S = Tx / cos a, B = Ty / sin a at a yaw of 0 */
         sd_B = sqrt(vy) / SQ;
-        CHECK(2.0 * sd_B < 600.0 && 2.0 * sd_S > 700.0, "noise std of S %g N, B %g N", sd_S, sd_B);
-        dT[1] = 0.5 * (600.0 + 2.0 * sd_S);
+        CHECK(par.iso_z * sd_B + 100.0 < par.iso_z * sd_S && par.detect_kappa + 100.0 < par.iso_z * sd_S,
+              "noise std of S %g N, B %g N", sd_S, sd_B);
+        /* above what alarms and what B needs, below what S needs */
+        dT[1] = par.iso_z * sd_B > par.detect_kappa ? par.iso_z * sd_B : par.detect_kappa;
+        dT[1] = 0.5 * (dT[1] + par.iso_z * sd_S);
         set_residual(&cn, dT);
         for (n = 0; n < 200; ++n)
             probe_step(&cn);
