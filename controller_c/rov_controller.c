@@ -40,9 +40,7 @@ static const double ROV_D0_STD[3] = {0.15, 0.15, 0.1};
 /* At an alarm the translational filters' disturbance prior gets the std of ROV_ALARM_PRIOR times
  * the acceleration the yaw residual implies, |C_r| / p1 (README "Before isolation").  A single
  * thruster moves S and B by as much as C, so the world-axis acceleration is up to sqrt(2) |C_r| / p1;
- * 2 covers that with margin and was the best of 1, 2, 4 on the design sweeps (post-fault deviation
- * of stuck +-2000 N faults at 2 cm noise, max 0.47 / 0.54 m -> 0.32 / 0.39 m with iso_z 1.5 and
- * iso_memory 0.1 s, 0 misisolations in 640 runs); 4 misisolated 1 in 40. */
+ * 2 covers that with margin and was the best of 1, 2, 4 on the design sweeps (4 misisolated). */
 #define ROV_ALARM_PRIOR 2.0
 /* time constant of the compensation filter, in steps */
 #define ROV_QFILTER_STEPS 2.0
@@ -126,7 +124,7 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->iso_window_min = 0.1;
     par->iso_window_max = 1.5;
     par->iso_memory = 0.1;
-    par->iso_z = 1.5;
+    par->iso_z = 2.0;
     par->iso_confidence_min = 0.8;
     par->iso_explained_min = 0.8;
 

@@ -1007,20 +1007,13 @@ static void test_isolation_probe(void)
                     }
                 }
             }
-    /* at twice the design point's position noise (4 cm; at 2 cm iso_z std of S and B is just the
-     * 500 N that alarms) a fault of T2 that alarms (C over kappa) but whose S and B are within
-     * iso_z std of their noise: no thruster is declared on a sign noise could have made, the alarm
-     * is cleared as unexplained */
+    /* at the design point's noise a fault of T2 that alarms (C over kappa) but whose S and B are
+     * within iso_z std of their noise (d_hat1,2 at 2 cm): no thruster is declared on a sign noise
+     * could have made, the alarm is cleared as unexplained */
     {
         rov_ctrl cn;
-        model mm;
-        unsigned long long rng = 777;
-        const double zd[3] = {1.0, 1.0, M_PI / 6};
-        double z[6] = {0, 0, 0, 0, 0, 0};
         double dT[4] = {0.0, 0.0, 0.0, 0.0}, sd_S, sd_B, sd_min, kappa;
-        model_nominal(&mm);
-        rov_ctrl_init(&cn, &par, 0.0, z, zd);
-        noisy_loop(&cn, &mm, 0.0, 20.0, zd, z, 0.04, 0.1 * M_PI / 180.0, &rng);
+        noisy_settled(&cn, &par);
         {
             /* as the controller computes them (README "Isolation"), at the settled yaw of 30 deg */
             const double cph = cos(cn.zh[2]), sph = sin(cn.zh[2]);
@@ -1042,7 +1035,7 @@ static void test_isolation_probe(void)
               "%g N under noise: alarms %d, isolated T%d, unexplained %d", dT[1], cn.n_alarms, cn.fault_thruster,
               cn.n_unexplained);
     }
-    /* each of S and B is tested against its own noise: with 15 cm in x and 0.5 cm in y at a yaw of
+    /* each of S and B is tested against its own noise: with 5 cm in x and 0.5 cm in y at a yaw of
      * 0, S (x) is noisier than B (y); a fault between iso_z std of B and iso_z std of S alarms and is
      * not declared */
     {
@@ -1054,7 +1047,7 @@ static void test_isolation_probe(void)
         model_nominal(&mm);
         rov_ctrl_init(&cn, &par, 0.0, z, zd);
         for (n = 0; n < 2000; ++n) {
-            const double zm[3] = {z[0] + 0.15 * test_normal(&rng), z[1] + 0.005 * test_normal(&rng),
+            const double zm[3] = {z[0] + 0.05 * test_normal(&rng), z[1] + 0.005 * test_normal(&rng),
                                   z[2] + 0.1 * M_PI / 180 * test_normal(&rng)};
             CHECK(rov_ctrl_step(&cn, n * 0.01, 0.01, zm, zd) == 0, "step");
             model_step(&mm, z, cn.T, 0.01);
