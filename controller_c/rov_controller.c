@@ -38,10 +38,10 @@ static const double ROV_D0_STD[3] = {0.15, 0.15, 0.1};
  * for this long is a new sample of a vehicle at rest, not a held one */
 #define ROV_MAX_SAMPLE_PERIOD 0.05
 /* At an alarm the translational filters' disturbance prior gets the std of ROV_ALARM_PRIOR times
- * the acceleration the yaw residual implies, |C_r| / p1 (README "Before isolation").  A single
- * thruster moves S and B by as much as C, so the world-axis acceleration is up to sqrt(2) |C_r| / p1;
- * 2 covers that with margin and was the best of 1, 2, 4 on the design sweeps (4 misisolated). */
-#define ROV_ALARM_PRIOR 2.0
+ * the acceleration the yaw residual implies, |C_r| / p1 (README "Before isolation").  2 isolated
+ * large faults sooner (post-fault deviation -25 % at 2 cm) but, with iso_memory 0.1 s, misisolated
+ * a fault at 5 cm and lost the vehicle; README "Why isolation speed is the post-fault deviation". */
+#define ROV_ALARM_PRIOR 1.0
 /* time constant of the compensation filter, in steps */
 #define ROV_QFILTER_STEPS 2.0
 /* quintic of a rest-to-rest move over T: peak speed 1.875 D/T, peak acceleration 5.7735 D/T^2 */
@@ -123,7 +123,7 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->t_rearm = 1.0;
     par->iso_window_min = 0.1;
     par->iso_window_max = 1.5;
-    par->iso_memory = 0.1;
+    par->iso_memory = 0.15;
     par->iso_z = 2.0;
     par->iso_confidence_min = 0.8;
     par->iso_explained_min = 0.8;

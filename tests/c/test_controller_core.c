@@ -955,7 +955,7 @@ static void test_isolation_probe(void)
                 dT[k - 1] = 1500.0 * sgn;
                 set_residual(&c, dT);
                 if (reconf && k == 1) {
-                    /* the alarm step widens the translational disturbance prior by (2 C / p1)^2
+                    /* the alarm step widens the translational disturbance prior by (C / p1)^2
                      * (README "Before isolation"): against a twin without FDI, the same step */
                     rov_ctrl off;
                     double a;
@@ -964,9 +964,9 @@ static void test_isolation_probe(void)
                     probe_step(&off);
                     probe_step(&c);
                     CHECK(c.fault_detected && c.t_detect == c0.t, "T1 %+d: no alarm at the first step", sgn);
-                    a = 2.0 * c.r_sbc[2] / par.p1;
-                    CHECK_CLOSE(c.P[0][5] - off.P[0][5], a * a, 1e-9 * a * a, "x prior widened by (2 C/p1)^2");
-                    CHECK_CLOSE(c.P[1][5] - off.P[1][5], a * a, 1e-9 * a * a, "y prior widened by (2 C/p1)^2");
+                    a = c.r_sbc[2] / par.p1;
+                    CHECK_CLOSE(c.P[0][5] - off.P[0][5], a * a, 1e-9 * a * a, "x prior widened by (C/p1)^2");
+                    CHECK_CLOSE(c.P[1][5] - off.P[1][5], a * a, 1e-9 * a * a, "y prior widened by (C/p1)^2");
                     CHECK(c.P[2][5] == off.P[2][5], "yaw prior widened too");
                     memcpy(&c, &c0, sizeof c);
                     set_residual(&c, dT);
