@@ -41,14 +41,21 @@ def test_the_shipped_specs_differ_in_seed_and_the_old_one_is_unchanged() -> None
     assert {f.kind for f in design.families} == {"station", "waypoints", "current-step", "current-ramp"}
 
 
-def test_realistic_draws_are_at_the_design_point_plus_a_5cm_family() -> None:
+def test_realistic_draws_are_at_the_design_point_plus_named_neighbours() -> None:
+    """The report campaign: its unsuffixed families at the design point (2 cm / 0.1 deg, 10 ms),
+    each neighbour (noise level, step) in families whose names say which, and at least the 300
+    runs issue 9 asks for at the design point's noise."""
     spec = load_campaign(REALISTIC_CAMPAIGN)
     draws = [draw_run(spec, i) for i in range(spec.runs)]
-    noise = {(d.sigma_xy, d.sigma_phi_deg) for d in draws}
-    assert noise == {(0.02, 0.1), (0.05, 0.5)}
-    assert {d.family for d in draws if d.sigma_xy == 0.05} and all(
-        "5cm" in d.family for d in draws if d.sigma_xy == 0.05)
-    assert {d.step for d in draws} == {0.01}
+    noise_of = {"5cm": (0.05, 0.5), "5mm": (0.005, 0.05), "noise-free": (0.0, 0.0)}
+    step_of = {"1ms": 0.001, "25ms": 0.025}
+    for d in draws:
+        noise = next((v for k, v in noise_of.items() if d.family.endswith(k)), (0.02, 0.1))
+        step = next((v for k, v in step_of.items() if d.family.endswith(k)), 0.01)
+        assert (d.sigma_xy, d.sigma_phi_deg, d.step) == (*noise, step), (d.index, d.family)
+    assert {(d.sigma_xy, d.sigma_phi_deg) for d in draws} == {(0.0, 0.0), (0.005, 0.05), (0.02, 0.1), (0.05, 0.5)}
+    assert {d.step for d in draws} == {0.001, 0.01, 0.025}
+    assert sum(1 for d in draws if d.sigma_xy == 0.02) >= 300
     faulty = [d for d in draws if d.fault_thruster]
     assert {d.fault_thruster for d in faulty} == {1, 2, 3, 4}
     assert {abs(d.fault_value) for d in faulty if d.fault_kind == "stuck"} == {1000.0, 2000.0}
