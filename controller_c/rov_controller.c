@@ -50,6 +50,8 @@ static const double K_MAP[3][ROV_CTRL_NT] = {
     {-1.0, -1.0, 1.0, 1.0},
     {-1.0, 1.0, -1.0, 1.0},
 };
+/* the null vector of K: K_1 - K_2 - K_3 + K_4 = 0 */
+static const double K_NULL[ROV_CTRL_NT] = {1.0, -1.0, -1.0, 1.0};
 
 void rov_ctrl_default_params(rov_ctrl_params *par)
 {
@@ -303,55 +305,105 @@ static double sat_bl(double s, double width)
     return (s > 0.0) - (s < 0.0);
 }
 
-void rov_ctrl_thrust_map(double phi, const double T[ROV_CTRL_NT], double d_a, double F[3])
+/* What eq. (4) takes from the nominal current alone, computed once per step instead of at every
+ * evaluation of the model (the same operations, so the same bits): |Vc|, its direction phi_c and
+ * the products of the parameters eq. (4) uses. */
+typedef struct {
+    double Vc;    /* |Vc| */
+    double phi_c; /* atan2(Vcy, Vcx) */
+    double p5_Vcx_Vc, p5_Vcy_Vc, p8_Vc2; /* p5 Vcx |Vc|, p5 Vcy |Vc|, p8 |Vc|^2 */
+} current_terms;
+
+static current_terms current_of(const rov_ctrl_params *par)
 {
-    /* eq. (2) */
-    const double S = T[0] + T[1] + T[2] + T[3];
-    const double B = -T[0] - T[1] + T[2] + T[3];
-    const double C = -T[0] + T[1] - T[2] + T[3];
-    const double ca = cos(ROV_ALPHA), sa = sin(ROV_ALPHA);
-    const double c = cos(phi), s = sin(phi);
+    current_terms cu;
+    cu.Vc = hypot(par->Vcx, par->Vcy);
+    cu.phi_c = atan2(par->Vcy, par->Vcx);
+    cu.p5_Vcx_Vc = par->p5 * par->Vcx * cu.Vc;
+    cu.p5_Vcy_Vc = par->p5 * par->Vcy * cu.Vc;
+    cu.p8_Vc2 = par->p8 * cu.Vc * cu.Vc;
+    return cu;
+}
+
+/* What eq. (2) and (4) take from a heading phi, computed once for all the uses of one phi: cos phi,
+ * sin phi and the current's sin((phi - phi_c) / 2). */
+typedef struct {
+    double c, s;     /* cos phi, sin phi */
+    double sin_half; /* sin((phi - phi_c) / 2) */
+} heading;
+
+static heading heading_of(double phi, const current_terms *cu)
+{
+    heading hd;
+    hd.c = cos(phi);
+    hd.s = sin(phi);
+    hd.sin_half = sin((phi - cu->phi_c) / 2.0);
+    return hd;
+}
+
+/* [S, B, C] of eq. (2) for thrusts T: the sums K T. */
+static void thrust_sbc(const double T[ROV_CTRL_NT], double sbc[3])
+{
+    sbc[0] = T[0] + T[1] + T[2] + T[3];
+    sbc[1] = -T[0] - T[1] + T[2] + T[3];
+    sbc[2] = -T[0] + T[1] - T[2] + T[3];
+}
+
+/* The generalised force of eq. (2) from [S, B, C] at heading hd. */
+static void force_of_sbc(const heading *hd, const double sbc[3], double d_a, double F[3])
+{
+    const double S = sbc[0], B = sbc[1], C = sbc[2];
+    const double ca = cos(ROV_ALPHA), sa = sin(ROV_ALPHA); /* folded by the compiler */
+    const double c = hd->c, s = hd->s;
     F[0] = c * S * ca - s * B * sa;
     F[1] = s * S * ca + c * B * sa;
     F[2] = C * d_a;
 }
 
-/* Generalised force in the world frame -> [S, B, C] in thrust units (inverse of eq. (2)). */
-static void world_to_body(double phi, double d_a, const double F[3], double sbc[3])
+void rov_ctrl_thrust_map(double phi, const double T[ROV_CTRL_NT], double d_a, double F[3])
 {
-    const double c = cos(phi), s = sin(phi);
+    /* eq. (2); the public form, with cos(phi) and sin(phi) themselves */
+    heading hd;
+    double sbc[3];
+    hd.c = cos(phi);
+    hd.s = sin(phi);
+    hd.sin_half = 0.0; /* not used by force_of_sbc */
+    thrust_sbc(T, sbc);
+    force_of_sbc(&hd, sbc, d_a, F);
+}
+
+/* Generalised force in the world frame -> [S, B, C] in thrust units (inverse of eq. (2)). */
+static void world_to_body(const heading *hd, double d_a, const double F[3], double sbc[3])
+{
+    const double c = hd->c, s = hd->s;
     sbc[0] = (c * F[0] + s * F[1]) / cos(ROV_ALPHA);
     sbc[1] = (-s * F[0] + c * F[1]) / sin(ROV_ALPHA);
     sbc[2] = F[2] / d_a;
 }
 
-/* The nominal velocity dynamics of eq. (4) at the estimates zp, xi (the commanded forces g u and
- * the disturbance estimate are added by the caller). */
-static void nominal_fv(const rov_ctrl_params *par, const double zp[3], const double xi[3],
-                       double a[3])
+/* The nominal velocity dynamics of eq. (4) at the estimates zp, xi with heading hd = heading of
+ * zp[2] (the commanded forces g u and the disturbance estimate are added by the caller). */
+static void nominal_fv(const rov_ctrl_params *par, const current_terms *cu, const heading *hd,
+                       const double zp[3], const double xi[3], double a[3])
 {
-    const double c3 = cos(zp[2]), s3 = sin(zp[2]);
+    const double c3 = hd->c, s3 = hd->s;
     const double xb1 = xi[0] - par->Vcx, xb2 = xi[1] - par->Vcy;
     const double Nz = hypot(xb1, xb2);
-    const double Vc = hypot(par->Vcx, par->Vcy);
-    const double phi_c = atan2(par->Vcy, par->Vcx);
     const double f4 = (par->p2 * fabs(c3) + par->p3 * fabs(s3)) / par->p1;
     const double f5 = (par->p2 * fabs(s3) + par->p3 * fabs(c3)) / par->p1;
-    const double phi4 = (-par->p4 * zp[0] + par->p5 * par->Vcx * Vc) / par->p1;
-    const double phi5 = (-par->p4 * zp[1] + par->p5 * par->Vcy * Vc) / par->p1;
-    const double phi6 = -(par->p8 * Vc * Vc * sin((zp[2] - phi_c) / 2.0) + par->p9) / par->p6;
+    const double phi4 = (-par->p4 * zp[0] + cu->p5_Vcx_Vc) / par->p1;
+    const double phi5 = (-par->p4 * zp[1] + cu->p5_Vcy_Vc) / par->p1;
+    const double phi6 = -(cu->p8_Vc2 * hd->sin_half + par->p9) / par->p6;
     a[0] = -f4 * xb1 * Nz + phi4;
     a[1] = -f5 * xb2 * Nz + phi5;
     a[2] = -(par->p7 / par->p6) * xi[2] * fabs(xi[2]) + phi6;
 }
 
-/* Derivative of the filter's prediction y = [xi, zh] under held thrusts and disturbance. */
-static void pred_deriv(const rov_ctrl_params *par, const double y[6], const double T[ROV_CTRL_NT],
-                       const double d_hat[3], double dy[6])
+/* Derivative of the filter's prediction y = [xi, zh] from the nominal dynamics a = f_v at y, the
+ * force F of the held thrusts at y's heading and the disturbance estimate held. */
+static void pred_deriv(const rov_ctrl_params *par, const double y[6], const double a[3],
+                       const double F[3], const double d_hat[3], double dy[6])
 {
-    double a[3], F[3];
-    nominal_fv(par, y + 3, y, a);
-    rov_ctrl_thrust_map(y[5], T, par->d_a, F);
     dy[0] = a[0] + F[0] / par->p1 + d_hat[0];
     dy[1] = a[1] + F[1] / par->p1 + d_hat[1];
     dy[2] = a[2] + F[2] / par->p6 + d_hat[2];
@@ -360,12 +412,25 @@ static void pred_deriv(const rov_ctrl_params *par, const double y[6], const doub
     dy[5] = y[2];
 }
 
+/* The derivative of the prediction at a stage y (eq. 4 at y's heading) under the held command. */
+static void pred_stage(const rov_ctrl *c, const current_terms *cu, const double sbc[3],
+                       const double y[6], double dy[6])
+{
+    const heading hs = heading_of(y[5], cu);
+    double a[3], F[3];
+    nominal_fv(&c->par, cu, &hs, y + 3, y, a);
+    force_of_sbc(&hs, sbc, c->par.d_a, F);
+    pred_deriv(&c->par, y, a, F, c->d_hat, dy);
+}
+
 /* Mean of the prediction from t to t+h: the nominal model (4) with the held command and the
- * disturbance estimate held (its random-walk model), RK4 sub-steps of at most h_obs_max. */
-static void predict_mean(rov_ctrl *c, double h)
+ * disturbance estimate held (its random-walk model), RK4 sub-steps of at most h_obs_max.  cu is
+ * the current's terms, fv0 = f_v where the prediction starts (compute_command's): with the
+ * command's force c->u it is the first stage. */
+static void predict_mean(rov_ctrl *c, double h, const current_terms *cu, const double fv0[3])
 {
     const rov_ctrl_params *par = &c->par;
-    double y[6], k1[6], k2[6], k3[6], k4[6], yt[6];
+    double y[6], k1[6], k2[6], k3[6], k4[6], yt[6], sbc[3];
     double n = ceil(h / par->h_obs_max * (1.0 - ROV_NSUB_SLACK));
     double dt;
     int i, j, ns;
@@ -377,17 +442,21 @@ static void predict_mean(rov_ctrl *c, double h)
         y[i] = c->xi[i];
         y[i + 3] = c->zh[i];
     }
+    thrust_sbc(c->T_model, sbc); /* the command is held over the step */
     for (j = 0; j < ns; ++j) {
-        pred_deriv(par, y, c->T_model, c->d_hat, k1);
+        if (j == 0)
+            pred_deriv(par, y, fv0, c->u, c->d_hat, k1);
+        else
+            pred_stage(c, cu, sbc, y, k1);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k1[i];
-        pred_deriv(par, yt, c->T_model, c->d_hat, k2);
+        pred_stage(c, cu, sbc, yt, k2);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k2[i];
-        pred_deriv(par, yt, c->T_model, c->d_hat, k3);
+        pred_stage(c, cu, sbc, yt, k3);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + dt * k3[i];
-        pred_deriv(par, yt, c->T_model, c->d_hat, k4);
+        pred_stage(c, cu, sbc, yt, k4);
         for (i = 0; i < 6; ++i)
             y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -397,47 +466,46 @@ static void predict_mean(rov_ctrl *c, double h)
     }
 }
 
-/* ---- Kalman filter covariances: 3x3 symmetric as [00 01 02 11 12 22] ---------------------- */
-static void sym_unpack(const double s[6], double M[3][3])
+/* ---- Kalman filter covariances: 3x3 symmetric as [00 01 02 11 12 22] ----------------------
+ * The two congruences the filter needs, F P F^T and (I - K H) X (I - K H)^T, in closed form for
+ * their fixed structure.  Each is written as the general product A S A^T (row by column, sums
+ * from k = 0, the off-diagonal stored as the mean of both halves) with the terms that are exact
+ * zeros or exact ones left out, in the same order: the results are those of the general product to
+ * the bit (up to the sign of a zero). */
+
+/* F S F^T for the transition F = [[1, h, g], [0, 1, h], [0, 0, 1]], g = h^2 / 2 (out may be S). */
+static inline void transition_congruence(double h, double g, const double S[6], double out[6])
 {
-    M[0][0] = s[0];
-    M[0][1] = M[1][0] = s[1];
-    M[0][2] = M[2][0] = s[2];
-    M[1][1] = s[3];
-    M[1][2] = M[2][1] = s[4];
-    M[2][2] = s[5];
+    const double a = S[0], b = S[1], cc = S[2], d = S[3], e = S[4], f = S[5];
+    /* rows of F S */
+    const double m00 = (a + h * b) + g * cc, m01 = (b + h * d) + g * e, m02 = (cc + h * e) + g * f;
+    const double m10 = b + h * cc, m11 = d + h * e, m12 = e + h * f;
+    /* (F S F^T)[i][j]; [0][2] and [2][0] are the same terms, as [1][2] and [2][1]: their mean is
+     * kept as the sum of both halves, so it overflows where the general product did */
+    out[0] = (m00 + m01 * h) + m02 * g;
+    out[1] = 0.5 * ((m01 + m02 * h) + ((m10 + m11 * h) + m12 * g));
+    out[2] = 0.5 * (m02 + m02);
+    out[3] = m11 + m12 * h;
+    out[4] = 0.5 * (m12 + m12);
+    out[5] = f;
 }
 
-static void sym_pack(double M[3][3], double s[6])
+/* A S A^T for the Joseph form's A = I - K H = [[1 - K0, 0, 0], [-K1, 1, 0], [-K2, 0, 1]] (out
+ * may be S). */
+static void joseph_congruence(const double K[3], const double S[6], double out[6])
 {
-    /* the mean of both halves keeps the stored matrix exactly symmetric under rounding */
-    s[0] = M[0][0];
-    s[1] = 0.5 * (M[0][1] + M[1][0]);
-    s[2] = 0.5 * (M[0][2] + M[2][0]);
-    s[3] = M[1][1];
-    s[4] = 0.5 * (M[1][2] + M[2][1]);
-    s[5] = M[2][2];
-}
-
-/* A S A^T for the 3x3 A and symmetric S. */
-static void congruence(const double A[3][3], const double S[6], double out[6])
-{
-    double M[3][3], AM[3][3], R[3][3];
-    int i, j, k;
-    sym_unpack(S, M);
-    for (i = 0; i < 3; ++i)
-        for (j = 0; j < 3; ++j) {
-            AM[i][j] = 0.0;
-            for (k = 0; k < 3; ++k)
-                AM[i][j] += A[i][k] * M[k][j];
-        }
-    for (i = 0; i < 3; ++i)
-        for (j = 0; j < 3; ++j) {
-            R[i][j] = 0.0;
-            for (k = 0; k < 3; ++k)
-                R[i][j] += AM[i][k] * A[j][k];
-        }
-    sym_pack(R, out);
+    const double a = S[0], b = S[1], cc = S[2], d = S[3], e = S[4], f = S[5];
+    const double m = 1.0 - K[0], k1 = -K[1], k2 = -K[2];
+    /* rows of A S */
+    const double m00 = m * a, m01 = m * b, m02 = m * cc;
+    const double m10 = k1 * a + b, m11 = k1 * b + d, m12 = k1 * cc + e;
+    const double m20 = k2 * a + cc, m21 = k2 * b + e, m22 = k2 * cc + f;
+    out[0] = m00 * m;
+    out[1] = 0.5 * ((m00 * k1 + m01) + m10 * m);
+    out[2] = 0.5 * ((m00 * k2 + m02) + m20 * m);
+    out[3] = m10 * k1 + m11;
+    out[4] = 0.5 * ((m10 * k2 + m12) + (m20 * k1 + m21));
+    out[5] = m20 * k2 + m22;
 }
 
 /* Time update over h: [position, velocity, disturbance] as a triple integrator (the error
@@ -445,22 +513,20 @@ static void congruence(const double A[3][3], const double S[6], double out[6])
  * driven by a white disturbance rate of density q. */
 static void predict_cov(rov_ctrl *c, double h)
 {
-    const double F[3][3] = {{1.0, h, 0.5 * h * h}, {0.0, 1.0, h}, {0.0, 0.0, 1.0}};
+    const double g = 0.5 * h * h; /* F[0][2] of F = [[1, h, h^2 / 2], [0, 1, h], [0, 0, 1]] */
     const double h2 = h * h, h3 = h2 * h, h4 = h3 * h, h5 = h4 * h;
     int i;
     for (i = 0; i < 3; ++i) {
         const double q = c->par.q_dist[i];
-        double P[6];
-        congruence(F, c->P[i], P);
+        double *P = c->P[i];
+        transition_congruence(h, g, P, P);
         P[0] += q * h5 / 20.0;
         P[1] += q * h4 / 8.0;
         P[2] += q * h3 / 6.0;
         P[3] += q * h3 / 3.0;
         P[4] += q * h2 / 2.0;
         P[5] += q * h;
-        memcpy(c->P[i], P, sizeof P);
-        congruence(F, c->X[i], P); /* noise-induced part: no process noise */
-        memcpy(c->X[i], P, sizeof P);
+        transition_congruence(h, g, c->X[i], c->X[i]); /* noise-induced part: no process noise */
     }
 }
 
@@ -470,8 +536,7 @@ static void correct_axis(rov_ctrl *c, int i, double nu, double R)
     double *P = c->P[i];
     const double S = P[0] + R;
     const double K[3] = {P[0] / S, P[1] / S, P[2] / S};
-    const double M[3][3] = {{1.0 - K[0], 0.0, 0.0}, {-K[1], 1.0, 0.0}, {-K[2], 0.0, 1.0}};
-    double X[6];
+    double *X = c->X[i];
     c->zh[i] = c->zh_pred[i] + K[0] * nu;
     c->xi[i] = c->xi_pred[i] + K[1] * nu;
     c->d_hat[i] += K[2] * nu;
@@ -483,14 +548,13 @@ static void correct_axis(rov_ctrl *c, int i, double nu, double R)
     P[4] -= K[1] * K[2] * S;
     P[5] -= K[2] * K[2] * S;
     /* Joseph form for the noise-only part: (I - K H) X (I - K H)^T + K R K^T */
-    congruence(M, c->X[i], X);
+    joseph_congruence(K, X, X);
     X[0] += K[0] * K[0] * R;
     X[1] += K[0] * K[1] * R;
     X[2] += K[0] * K[2] * R;
     X[3] += K[1] * K[1] * R;
     X[4] += K[1] * K[2] * R;
     X[5] += K[2] * K[2] * R;
-    memcpy(c->X[i], X, sizeof X);
 }
 
 double rov_ctrl_sigma(const rov_ctrl *c, int i)
@@ -625,51 +689,43 @@ int rov_ctrl_fdi_state(const rov_ctrl *c)
     return c->armed ? ROV_FDI_MONITORING : ROV_FDI_IDLE;
 }
 
-/* Solve the 3x3 system M x = b by Cramer's rule (M is a column subset of K: det = +-4). */
-static int solve3(double M[3][3], const double b[3], double x[3])
+/* det of a 3x3 matrix, expanded along its first row */
+static double det3(double A[3][3])
 {
-    const double det = M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) -
-                       M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
-                       M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
-    int col, r, k;
-    if (fabs(det) < 1e-12) /* exactly 0 or +-4 here: any threshold between serves */
-        return -1;
-    for (col = 0; col < 3; ++col) {
-        double A[3][3];
-        for (r = 0; r < 3; ++r)
-            for (k = 0; k < 3; ++k)
-                A[r][k] = (k == col) ? b[r] : M[r][k];
-        x[col] = (A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) -
-                  A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0]) +
-                  A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0])) /
-                 det;
-    }
-    return 0;
+    return A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) - A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0])
+           + A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
 }
 
 /* Thrust allocation: thruster `fixed` (0-based) delivers T_fixed, the other three produce the
  * rest of F_des.  Saturation is consistent: only the demanded part is scaled, by the largest
  * factor in [0, 1] that keeps every command within T_max, so the direction of the demanded
- * generalised force is kept (the constant part from the fixed thruster is always honoured). */
-static double allocate(const rov_ctrl_params *par, double phi, const double F_des[3], int fixed,
-                       double T_fixed, double T[ROV_CTRL_NT])
+ * generalised force is kept (the constant part from the fixed thruster is always honoured).
+ *
+ * [S, B, C] = K_idx a over the three free thrusters is solved by Cramer's rule (every 3-column
+ * subset of K has determinant +-4).  The fixed thruster's own force -K_f T_fixed needs no solve:
+ * K n = 0 for n = K_NULL, so it is produced by cf_j = n_j n_f T_fixed (exactly what the Cramer
+ * solve gave: every term of it is a small integer times T_fixed). */
+static double allocate(const rov_ctrl_params *par, const heading *hd, const double F_des[3],
+                       int fixed, double T_fixed, double T[ROV_CTRL_NT])
 {
-    double sbc[3], M[3][3], a[3], cf[3], bf[3];
+    double sbc[3], M[3][3], a[3], cf[3], det;
     double sigma = 1.0;
     int idx[3], n = 0, j, r;
     for (j = 0; j < ROV_CTRL_NT; ++j)
         if (j != fixed)
             idx[n++] = j;
-    for (r = 0; r < 3; ++r) {
+    for (r = 0; r < 3; ++r)
         for (j = 0; j < 3; ++j)
             M[r][j] = K_MAP[r][idx[j]];
-        bf[r] = -K_MAP[r][fixed] * T_fixed;
-    }
-    world_to_body(phi, par->d_a, F_des, sbc);
-    if (solve3(M, sbc, a) != 0 || solve3(M, bf, cf) != 0) {
-        /* cannot happen (det = +-4 for every column subset); keep a defined command */
-        a[0] = a[1] = a[2] = 0.0;
-        cf[0] = cf[1] = cf[2] = 0.0;
+    det = det3(M);
+    world_to_body(hd, par->d_a, F_des, sbc);
+    for (j = 0; j < 3; ++j) {
+        double A[3][3];
+        memcpy(A, M, sizeof A);
+        for (r = 0; r < 3; ++r)
+            A[r][j] = sbc[r];
+        a[j] = det3(A) / det;
+        cf[j] = K_NULL[idx[j]] * K_NULL[fixed] * T_fixed;
     }
     for (j = 0; j < 3; ++j) {
         const double lim = a[j] >= 0.0 ? par->T_max : -par->T_max;
@@ -689,14 +745,14 @@ static double allocate(const rov_ctrl_params *par, double phi, const double F_de
 
 /* Residual of the disturbance estimate above its fault-free baseline, in body thrust units
  * [S, B, C]: a change dT of thruster k's actual thrust shows as dT K_k. */
-static void residual_sbc(const rov_ctrl *c, double r[3])
+static void residual_sbc(const rov_ctrl *c, const heading *hd, double r[3])
 {
     const rov_ctrl_params *par = &c->par;
     double F[3];
     F[0] = par->p1 * (c->d_hat[0] - c->d_base[0]);
     F[1] = par->p1 * (c->d_hat[1] - c->d_base[1]);
     F[2] = par->p6 * (c->d_hat[2] - c->d_base[2]);
-    world_to_body(c->zh[2], par->d_a, F, r);
+    world_to_body(hd, par->d_a, F, r);
 }
 
 static double dot_col(const double r[3], int k)
@@ -706,12 +762,13 @@ static double dot_col(const double r[3], int k)
 
 /* Move a thrust dT of thruster k out of the disturbance estimate into the explicit fault
  * estimate: d_hat + g B(phi) T_model stays the same, so the filter is not disturbed. */
-static void transfer_to_fault(rov_ctrl *c, int k, double dT)
+static void transfer_to_fault(rov_ctrl *c, const heading *hd, int k, double dT)
 {
     const rov_ctrl_params *par = &c->par;
-    double Tk[ROV_CTRL_NT] = {0.0, 0.0, 0.0, 0.0}, F[3];
+    double Tk[ROV_CTRL_NT] = {0.0, 0.0, 0.0, 0.0}, sbc[3], F[3];
     Tk[k] = dT;
-    rov_ctrl_thrust_map(c->zh[2], Tk, par->d_a, F);
+    thrust_sbc(Tk, sbc);
+    force_of_sbc(hd, sbc, par->d_a, F);
     c->d_hat[0] -= F[0] / par->p1;
     c->d_hat[1] -= F[1] / par->p1;
     c->d_hat[2] -= F[2] / par->p6;
@@ -756,8 +813,9 @@ static void clear_alarm(rov_ctrl *c, double t)
 }
 
 /* Detection (Prop. 7 as a statistical test), isolation (Prop. 9 made well-posed) and the fault
- * estimate of reconfiguration (16), at communication point t after the filter's correction. */
-static void fdi_update(rov_ctrl *c, double t, double h)
+ * estimate of reconfiguration (16), at communication point t after the filter's correction; hd is
+ * the heading of zh[2]. */
+static void fdi_update(rov_ctrl *c, double t, double h, const heading *hd)
 {
     const rov_ctrl_params *par = &c->par;
     double *r = c->r_sbc;
@@ -768,7 +826,7 @@ static void fdi_update(rov_ctrl *c, double t, double h)
     if (!c->fault_detected) {
         if (!c->armed) {
             if (t < c->t_armed - ROV_WINDOW_EPS) {
-                residual_sbc(c, r);
+                residual_sbc(c, hd, r);
                 return;
             }
             /* arming: the present estimate is the fault-free baseline */
@@ -782,13 +840,13 @@ static void fdi_update(rov_ctrl *c, double t, double h)
                 c->d_base[i] += g * (c->d_hat[i] - c->d_base[i]);
         }
     }
-    residual_sbc(c, r); /* against the baseline as it is now */
+    residual_sbc(c, hd, r); /* against the baseline as it is now */
     if (c->fault_thruster != 0) {
         const int k0 = c->fault_thruster - 1;
         const double dT = dot_col(r, k0) / 3.0;
         if (c->reconfigured) {
             /* eq. (16): the failed thruster's thrust is estimated and compensated explicitly */
-            transfer_to_fault(c, k0, dT);
+            transfer_to_fault(c, hd, k0, dT);
             c->fault_estimate = clip(c->fault_estimate, par->T_max);
         } else {
             c->fault_estimate = c->T_model[k0] + dT;
@@ -853,7 +911,7 @@ static void fdi_update(rov_ctrl *c, double t, double h)
             const double explained = c->E_iso > 0.0 ? 1.0 - c->J[best] / c->E_iso : 0.0;
             /* every component of the signature must stand out of its own noise: a sign that
              * noise could have made would pick the wrong thruster of a pair */
-            const double cph = cos(c->zh[2]), sph = sin(c->zh[2]);
+            const double cph = hd->c, sph = hd->s;
             const double vx = c->X[0][5] * par->p1 * par->p1, vy = c->X[1][5] * par->p1 * par->p1;
             const double sd_S = sqrt((cph * cph * vx + sph * sph * vy)) / cos(ROV_ALPHA);
             const double sd_B = sqrt((sph * sph * vx + cph * cph * vy)) / sin(ROV_ALPHA);
@@ -869,7 +927,7 @@ static void fdi_update(rov_ctrl *c, double t, double h)
                 if (c->reconfigured) {
                     /* from now on the fault estimate carries the thrust the residual held */
                     c->fault_estimate = c->T_model[best];
-                    transfer_to_fault(c, best, dot_col(r, best) / 3.0);
+                    transfer_to_fault(c, hd, best, dot_col(r, best) / 3.0);
                     c->fault_estimate = clip(c->fault_estimate, par->T_max);
                 }
             } else if (t - c->t_grow >= par->iso_window_max - ROV_WINDOW_EPS) {
@@ -879,8 +937,9 @@ static void fdi_update(rov_ctrl *c, double t, double h)
     }
 }
 
-/* The command at t from the corrected estimates and the reference: eq. (6), (7), allocation. */
-static void compute_command(rov_ctrl *c)
+/* The command at t from the corrected estimates and the reference: eq. (6), (7), allocation; hd is
+ * the heading of zh[2], cu the current's terms.  fv = f_v at the estimates, for the prediction. */
+static void compute_command(rov_ctrl *c, const heading *hd, const current_terms *cu, double fv[3])
 {
     const rov_ctrl_params *par = &c->par;
     double eps[3], edot[3], a[3], F_des[3];
@@ -901,7 +960,8 @@ static void compute_command(rov_ctrl *c)
     for (i = 0; i < 3; ++i)
         c->s[i] = edot[i] + par->lambda[i] * eps[i]; /* eq. (6) with Lambda */
 
-    nominal_fv(par, c->zh, c->xi, a);
+    nominal_fv(par, cu, hd, c->zh, c->xi, a);
+    memcpy(fv, a, sizeof a);
     for (i = 0; i < 3; ++i) {
         /* eq. (7): u_eq with the estimates and the reference acceleration, plus the bounded
          * robust terms: the disturbance estimate within its bound (until a fault is isolated
@@ -925,7 +985,7 @@ static void compute_command(rov_ctrl *c)
         Fa[0] = -par->p1 * clip(c->d_ctrl[0] - c->d_base[0], par->rho_alarm);
         Fa[1] = -par->p1 * clip(c->d_ctrl[1] - c->d_base[1], par->rho_alarm);
         Fa[2] = -par->p6 * clip(c->d_ctrl[2] - c->d_base[2], par->rho_obs[2]);
-        world_to_body(c->zh[2], par->d_a, Fa, alarm_sbc);
+        world_to_body(hd, par->d_a, Fa, alarm_sbc);
     }
 
     if (c->reconfigured) {
@@ -935,14 +995,18 @@ static void compute_command(rov_ctrl *c)
         fixed = par->redundant_thruster - 1;
         T_fixed = par->T_redundant;
     }
-    c->sat_scale = allocate(par, c->zh[2], F_des, fixed, T_fixed, c->T);
+    c->sat_scale = allocate(par, hd, F_des, fixed, T_fixed, c->T);
     for (i = 0; i < ROV_CTRL_NT; ++i) {
         c->T[i] = clip(c->T[i] + dot_col(alarm_sbc, i) / 4.0, par->T_max);
         c->T_model[i] = c->T[i];
     }
     if (c->reconfigured)
         c->T[fixed] = 0.0; /* the failed thruster is dropped; it still acts with fault_estimate */
-    rov_ctrl_thrust_map(c->zh[2], c->T_model, par->d_a, c->u);
+    {
+        double sbc[3];
+        thrust_sbc(c->T_model, sbc);
+        force_of_sbc(hd, sbc, par->d_a, c->u);
+    }
 }
 
 /* Filter at rest at the measurement zp0, reference at zp0 heading for zd. */
@@ -969,7 +1033,12 @@ static void start_at(rov_ctrl *c, double t0, const double zp0[3], const double z
     c->t_sample = t0;
     ref_plan(c, t0, zd);
     ref_eval(c, t0);
-    compute_command(c);
+    {
+        const current_terms cu = current_of(par);
+        const heading hd = heading_of(c->zh[2], &cu);
+        double fv[3];
+        compute_command(c, &hd, &cu, fv);
+    }
 }
 
 void rov_ctrl_init(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
@@ -994,23 +1063,56 @@ static int all_finite(const double *v, int n)
     return 1;
 }
 
+/* Every number of a rov_ctrl a later step reads or an importer sees (array, count): one NaN here
+ * spreads to the thrusts. */
+#define ROV_CTRL_NUMBERS(EACH, c)                                                                  \
+    EACH(&(c)->t, 1) EACH(&(c)->t0, 1) EACH((c)->zh, 3) EACH((c)->xi, 3) EACH((c)->d_hat, 3)       \
+    EACH((c)->d_ctrl, 3) EACH((c)->zh_pred, 3) EACH((c)->xi_pred, 3) EACH(&(c)->P[0][0], 18)       \
+    EACH(&(c)->X[0][0], 18) EACH((c)->R_hat, 3) EACH((c)->z_last, 3) EACH((c)->z_prev, 3)          \
+    EACH(&(c)->n_samples, 1) EACH(&(c)->t_sample, 1) EACH(&(c)->ref_t0, 1) EACH(&(c)->ref_T, 1)    \
+    EACH(&(c)->ref_c[0][0], 18) EACH((c)->zd_target, 3) EACH((c)->zd_in, 3) EACH((c)->z_d, 3)      \
+    EACH((c)->zd_dot, 3) EACH((c)->zd_ddot, 3) EACH((c)->s, 3) EACH((c)->width_eff, 3)             \
+    EACH((c)->T, ROV_CTRL_NT) EACH((c)->T_model, ROV_CTRL_NT) EACH((c)->u, 3)                     \
+    EACH(&(c)->sat_scale, 1) EACH(&(c)->t_armed, 1) EACH(&(c)->t_detect, 1)                       \
+    EACH(&(c)->t_isolate, 1) EACH(&(c)->fault_estimate, 1) EACH(&(c)->isolation_confidence, 1)    \
+    EACH((c)->J, ROV_CTRL_NT) EACH(&(c)->E_iso, 1) EACH((c)->d_base, 3) EACH((c)->r_sbc, 3)        \
+    EACH((c)->r_iso, 3) EACH(&(c)->r_iso_peak2, 1) EACH(&(c)->t_grow, 1) EACH((c)->cusum, 2)       \
+    EACH(&(c)->sigma_C, 1)
+
+#define ROV_ALL_FINITE(v, n) &&all_finite(v, n)
+#define ROV_COUNT(v, n) +(n)
+
+/* They are the doubles of the struct from t to sigma_C, contiguous (the struct has no padding):
+ * this fails to compile when a field is added to one and not to the other. */
+#define ROV_CTRL_N_NUMBERS                                                                         \
+    ((offsetof(rov_ctrl, sigma_C) + sizeof(double) - offsetof(rov_ctrl, t)) / sizeof(double))
+typedef char rov_ctrl_numbers_are_t_to_sigma_C
+    [ROV_CTRL_N_NUMBERS == (size_t)(0 ROV_CTRL_NUMBERS(ROV_COUNT, c)) ? 1 : -1];
+
 int rov_ctrl_finite(const rov_ctrl *c)
 {
-    /* everything a later step reads or an importer sees: one NaN here spreads to the thrusts */
-    return isfinite(c->t) && isfinite(c->t0) && all_finite(c->zh, 3) && all_finite(c->xi, 3)
-           && all_finite(c->d_hat, 3) && all_finite(c->d_ctrl, 3) && all_finite(c->zh_pred, 3) && all_finite(c->xi_pred, 3)
-           && all_finite(&c->P[0][0], 18) && all_finite(&c->X[0][0], 18) && all_finite(c->R_hat, 3)
-           && all_finite(c->z_last, 3) && all_finite(c->z_prev, 3) && isfinite(c->n_samples) && isfinite(c->t_sample)
-           && isfinite(c->ref_t0) && isfinite(c->ref_T) && all_finite(&c->ref_c[0][0], 18)
-           && all_finite(c->zd_target, 3) && all_finite(c->zd_in, 3) && all_finite(c->z_d, 3)
-           && all_finite(c->zd_dot, 3) && all_finite(c->zd_ddot, 3) && all_finite(c->s, 3)
-           && all_finite(c->width_eff, 3) && all_finite(c->T, ROV_CTRL_NT)
-           && all_finite(c->T_model, ROV_CTRL_NT) && all_finite(c->u, 3) && isfinite(c->sat_scale)
-           && isfinite(c->t_armed) && isfinite(c->t_detect) && isfinite(c->t_isolate)
-           && isfinite(c->fault_estimate) && isfinite(c->isolation_confidence)
-           && all_finite(c->J, ROV_CTRL_NT) && isfinite(c->E_iso) && all_finite(c->d_base, 3)
-           && all_finite(c->r_sbc, 3) && all_finite(c->r_iso, 3) && isfinite(c->r_iso_peak2) && isfinite(c->t_grow) && all_finite(c->cusum, 2)
-           && isfinite(c->sigma_C);
+    /* The common case is one test on their sum, in memory order with eight partial sums (an
+     * infinity or a NaN makes the sum non-finite); only a non-finite sum, which finite numbers can
+     * also give by overflowing, is decided number by number. */
+    const double *v = (const double *)((const char *)c + offsetof(rov_ctrl, t));
+    const size_t n = ROV_CTRL_N_NUMBERS;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+    size_t i;
+    for (i = 0; i + 8 <= n; i += 8) {
+        s0 += v[i];
+        s1 += v[i + 1];
+        s2 += v[i + 2];
+        s3 += v[i + 3];
+        s4 += v[i + 4];
+        s5 += v[i + 5];
+        s6 += v[i + 6];
+        s7 += v[i + 7];
+    }
+    for (i = n - n % 8; i < n; ++i)
+        s0 += v[i];
+    if (isfinite(((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))))
+        return 1;
+    return 1 ROV_CTRL_NUMBERS(ROV_ALL_FINITE, c);
 }
 
 int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
@@ -1067,66 +1169,77 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
 
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3])
 {
-    rov_ctrl n; /* work on a copy: a non-finite result leaves c as it was */
+    /* The step works in place on a copy of what it may change, everything after the parameters
+     * (a step never changes those), kept to be put back: a non-finite result leaves c as it was. */
+    unsigned char saved[sizeof(rov_ctrl) - offsetof(rov_ctrl, t)];
+    rov_ctrl *const n = c;
+    heading hd;
+    current_terms cu;
+    double fv0[3];
     int i, fresh = 0;
-    /* memcpy, not assignment: padding is copied too, so a state is byte-for-byte reproducible */
-    memcpy(&n, c, sizeof n);
 
     if (!(isfinite(t) && isfinite(h) && h > 0.0) || !all_finite(zp, 3) || !all_finite(zd, 3))
         return -1;
     if (h > c->par.h_comm_max * (1.0 + ROV_NSUB_SLACK))
         return -2;
-    if (!n.started) {
+    memcpy(saved, (unsigned char *)c + offsetof(rov_ctrl, t), sizeof saved);
+    if (!n->started) {
         /* inputs set after initialisation are a fresh measurement at t0, not a displacement */
-        start_at(&n, t, zp, zd);
+        start_at(n, t, zp, zd);
     } else {
         /* a sensor slower than the step holds its value: only a changed value is a sample,
          * unless it stays the same for longer than any sensor's period (a noise-free
          * measurement of a vehicle at rest can repeat to the bit) */
         for (i = 0; i < 3; ++i)
-            if (zp[i] != n.z_last[i])
+            if (zp[i] != n->z_last[i])
                 fresh = 1;
-        if (t - n.t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
+        if (t - n->t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
             fresh = 1;
     }
     if (fresh) {
-        update_noise(&n, zp, t - n.t_sample);
-        n.t_sample = t;
+        update_noise(n, zp, t - n->t_sample);
+        n->t_sample = t;
         for (i = 0; i < 3; ++i) {
-            const double R = rov_ctrl_sigma(&n, i) * rov_ctrl_sigma(&n, i);
-            const double nu = i < 2 ? zp[i] - n.zh_pred[i] : wrap_pi(zp[i] - n.zh_pred[i]);
-            correct_axis(&n, i, nu, R);
+            const double sigma = rov_ctrl_sigma(n, i);
+            const double R = sigma * sigma;
+            const double nu = i < 2 ? zp[i] - n->zh_pred[i] : wrap_pi(zp[i] - n->zh_pred[i]);
+            correct_axis(n, i, nu, R);
         }
     } else {
         for (i = 0; i < 3; ++i) {
-            n.zh[i] = n.zh_pred[i];
-            n.xi[i] = n.xi_pred[i];
+            n->zh[i] = n->zh_pred[i];
+            n->xi[i] = n->xi_pred[i];
         }
     }
     for (i = 0; i < 3; ++i)
-        if (fabs(zd[i] - n.zd_in[i]) > ROV_ZD_EPS) {
-            ref_plan(&n, t, zd); /* from the reference state at t: the move starts smoothly */
+        if (fabs(zd[i] - n->zd_in[i]) > ROV_ZD_EPS) {
+            ref_plan(n, t, zd); /* from the reference state at t: the move starts smoothly */
             break;
         }
-    ref_eval(&n, t);
+    ref_eval(n, t);
 
-    if (n.par.fdi_enabled)
-        fdi_update(&n, t, h);
+    /* the heading estimate is final for this step: one sincos serves the detection, the command
+     * and the first stage of the prediction */
+    cu = current_of(&n->par);
+    hd = heading_of(n->zh[2], &cu);
+    if (n->par.fdi_enabled)
+        fdi_update(n, t, h, &hd);
     for (i = 0; i < 3; ++i) {
         /* the control compensates the disturbance estimate through a first-order filter of a
          * few steps (the Q-filter of a disturbance observer): a near-deadbeat estimate fed back
          * at once, with one step of exchange delay, makes a loop that rings at the Nyquist rate */
         const double g = h / (h + ROV_QFILTER_STEPS * h);
-        n.d_ctrl[i] += g * (n.d_hat[i] - n.d_ctrl[i]);
+        n->d_ctrl[i] += g * (n->d_hat[i] - n->d_ctrl[i]);
     }
-    compute_command(&n);
-    predict_mean(&n, h);
-    predict_cov(&n, h);
+    compute_command(n, &hd, &cu, fv0);
+    predict_mean(n, h, &cu, fv0);
+    predict_cov(n, h);
 
-    if (!rov_ctrl_finite(&n))
+    if (!rov_ctrl_finite(n)) {
+        memcpy((unsigned char *)c + offsetof(rov_ctrl, t), saved, sizeof saved);
         return -1;
-    n.t = t + h;
-    n.started = 1;
-    memcpy(c, &n, sizeof n);
+    }
+    n->t = t + h;
+    n->started = 1;
     return 0;
 }

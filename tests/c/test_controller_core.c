@@ -18,6 +18,7 @@
 #include "rov_controller.h"
 
 #include <float.h>
+#include <stddef.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -231,6 +232,43 @@ static void test_check_state(void)
     CHECK(rov_ctrl_check_state(&bad, NULL, 0) != 0, "NaN prediction with no message buffer");
 }
 
+/* rov_ctrl_finite sees a NaN or an infinity in any number of the state (every double before the
+ * ints), and finite numbers are finite even when their sum overflows. */
+static void test_finite(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl c, bad;
+    const double zp[3] = {0.1, -0.2, 0.3}, zd[3] = {1.0, 1.0, M_PI / 6};
+    const double nonfinite[3] = {NAN, INFINITY, -INFINITY};
+    const size_t first = offsetof(rov_ctrl, t);
+    const size_t n = (offsetof(rov_ctrl, started) - first) / sizeof(double);
+    size_t i;
+    int k, missed = 0;
+    rov_ctrl_default_params(&par);
+    rov_ctrl_init(&c, &par, 0.0, zp, zd);
+    for (k = 0; k < 10; ++k)
+        rov_ctrl_step(&c, 0.01 * k, 0.01, zp, zd);
+    CHECK(rov_ctrl_finite(&c), "a stepped controller is not finite");
+    CHECK(n > 100, "only %d numbers", (int)n);
+    for (i = 0; i < n; ++i)
+        for (k = 0; k < 3; ++k) {
+            memcpy(&bad, &c, sizeof c);
+            memcpy((char *)&bad + first + i * sizeof(double), &nonfinite[k], sizeof(double));
+            if (rov_ctrl_finite(&bad)) {
+                CHECK(0, "number %d of the state (byte %d) = %g not seen", (int)i,
+                      (int)(first + i * sizeof(double)), nonfinite[k]);
+                ++missed;
+            }
+        }
+    CHECK(missed == 0, "%d non-finite numbers not seen", missed);
+    /* sums to +inf, and (+inf) + (-inf) = NaN: still finite */
+    memcpy(&bad, &c, sizeof c);
+    bad.t_grow = bad.E_iso = bad.r_iso_peak2 = DBL_MAX;
+    CHECK(rov_ctrl_finite(&bad), "DBL_MAX numbers taken for non-finite");
+    bad.t = bad.t0 = bad.zh[0] = -DBL_MAX;
+    CHECK(rov_ctrl_finite(&bad), "+-DBL_MAX numbers taken for non-finite");
+}
+
 static void test_thrust_map(void)
 {
     const double d_a = 0.9;
@@ -280,6 +318,26 @@ static void test_init_allocation(void)
     par.T_redundant = -800.0;
     rov_ctrl_init(&c, &par, 0.0, zd, zd);
     CHECK(c.T[2] == -800.0, "redundant T3 = %g", c.T[2]);
+    /* each thruster held (at rest, off the set point's heading so no force component vanishes):
+     * the three others produce what is demanded on top of it */
+    for (k = 0; k < ROV_CTRL_NT; ++k) {
+        const double zp[3] = {0.3, -0.2, -1.1};
+        double F0[3];
+        par.redundant_thruster = 1;
+        par.T_redundant = 0.0;
+        rov_ctrl_init(&c, &par, 0.0, zp, zp);
+        rov_ctrl_thrust_map(zp[2], c.T, par.d_a, F0); /* the demand, from the free allocation */
+        par.redundant_thruster = k + 1;
+        par.T_redundant = k % 2 ? 700.0 : -450.0;
+        rov_ctrl_init(&c, &par, 0.0, zp, zp);
+        CHECK(c.T[k] == par.T_redundant, "redundant T%d = %g", k + 1, c.T[k]);
+        rov_ctrl_thrust_map(zp[2], c.T, par.d_a, F);
+        CHECK(fabs(F[0] - F0[0]) + fabs(F[1] - F0[1]) + fabs(F[2] - F0[2]) < 1e-9,
+              "T%d held at %g: force [%g %g %g], demanded [%g %g %g]", k + 1, par.T_redundant, F[0], F[1],
+              F[2], F0[0], F0[1], F0[2]);
+    }
+    par.redundant_thruster = 3;
+    par.T_redundant = -800.0;
     /* far from the set point the demand saturates: within T_max, one at the bound, u = map(T) */
     rov_ctrl_default_params(&par);
     par.rho[0] = par.rho[1] = 3.0; /* a robust term beyond what the thrusters can give */
@@ -1339,6 +1397,7 @@ int main(int argc, char **argv)
     const int quick = argc > 1 && strcmp(argv[1], "quick") == 0;
     test_params();
     test_check_state();
+    test_finite();
     test_thrust_map();
     test_init_allocation();
     test_step_contract();
