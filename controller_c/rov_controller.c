@@ -5,6 +5,7 @@
  */
 #include "rov_controller.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -305,40 +306,99 @@ static double sat_bl(double s, double width)
     return (s > 0.0) - (s < 0.0);
 }
 
-/* What eq. (4) takes from the nominal current alone, computed once per step instead of at every
- * evaluation of the model (the same operations, so the same bits): |Vc|, its direction phi_c and
- * the products of the parameters eq. (4) uses. */
+/* |(a, b)|: the square root of the sum of squares wherever that sum neither overflows nor
+ * underflows (it is then within an ulp of hypot, at a tenth of its cost), hypot elsewhere (and for
+ * non-finite a, b), so no input gives a different overflow or infinity than hypot would. */
+static double norm2(double a, double b)
+{
+    const double s2 = a * a + b * b;
+    return s2 >= DBL_MIN && s2 <= DBL_MAX ? sqrt(s2) : hypot(a, b);
+}
+
+/* cos and sin of a heading phi and of phi / 2 (eq. 4's current moment is a function of
+ * sin((phi - phi_c) / 2)): one sincos of phi / 2 gives all four.  cos phi = (ch - sh)(ch + sh),
+ * free of the cancellation of 1 - 2 sh^2, and sin phi = 2 sh ch are within a few 1e-16 of
+ * cos(phi), sin(phi).
+ *
+ * Bit-identity with the previous build is given up here, in heading_near, current_of, norm2 and
+ * allocate, for the cost of a step (issue 10): per evaluation of eq. (4) those were a sincos, a
+ * sin, an atan2 and two hypot.  Runs with sensor noise move by < 1e-11 of each signal's peak, the
+ * noise-free paper scenario by < 1e-10.  A noise-free run of a vehicle at rest does not: its
+ * measurement repeats to the bit or not by its last bits, a repeat is no new sample, and the
+ * covariances follow which steps had one, so an ulp anywhere moves them and, through the gains,
+ * the response to a later fault (in the shipped noise-free campaign 63 of 200 runs' largest
+ * deviation move by more than 1e-6 and two detections by one step; replacing only hypot by sqrt
+ * does the same). */
 typedef struct {
-    double Vc;    /* |Vc| */
-    double phi_c; /* atan2(Vcy, Vcx) */
+    double c, s;   /* cos phi, sin phi */
+    double ch, sh; /* cos(phi / 2), sin(phi / 2) */
+} heading;
+
+static heading heading_of(double phi)
+{
+    heading hd;
+    hd.ch = cos(0.5 * phi);
+    hd.sh = sin(0.5 * phi);
+    hd.c = (hd.ch - hd.sh) * (hd.ch + hd.sh);
+    hd.s = 2.0 * hd.sh * hd.ch;
+    return hd;
+}
+
+/* Largest |phi - phi_b| / 2 heading_near turns by [rad]: its series are then exact to 1e-19. */
+#define ROV_TURN_MAX (1.0 / 64.0)
+
+/* heading_of(phi) for a phi near phi_b, whose heading hb is known: the half angles of hb turned by
+ * x = (phi - phi_b) / 2 with sin x and cos x - 1 from their Taylor series (truncation below
+ * x^9 / 9! and x^8 / 8!, under 1e-19 for |x| <= ROV_TURN_MAX), so the prediction's sub-steps
+ * need no sincos; a larger turn takes the sincos.  Within a few 1e-16 of heading_of(phi). */
+static heading heading_near(const heading *hb, double phi_b, double phi)
+{
+    const double x = 0.5 * (phi - phi_b), x2 = x * x;
+    double sx, cm1;
+    heading hd;
+    if (!(fabs(x) <= ROV_TURN_MAX))
+        return heading_of(phi);
+    sx = x - x * x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0)));
+    cm1 = -x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0)));
+    hd.sh = hb->sh + (hb->sh * cm1 + hb->ch * sx);
+    hd.ch = hb->ch + (hb->ch * cm1 - hb->sh * sx);
+    hd.c = (hd.ch - hd.sh) * (hd.ch + hd.sh);
+    hd.s = 2.0 * hd.sh * hd.ch;
+    return hd;
+}
+
+/* What eq. (4) takes from the nominal current alone, computed once per step instead of at every
+ * evaluation of the model: |Vc|, the half angle of phi_c = atan2(Vcy, Vcx) by the half-angle
+ * formulas on the side that has no cancellation (cos(phi_c / 2) >= 1/sqrt(2) when Vcx >= 0,
+ * |sin(phi_c / 2)| >= 1/sqrt(2) otherwise), and the products of the parameters eq. (4) uses.
+ * sin((phi - phi_c) / 2) from these and heading's half angles is within a few 1e-16 of the
+ * atan2 and sin it replaces (not to the bit: see heading). */
+typedef struct {
+    double Vc;         /* |Vc| */
+    double ch_c, sh_c; /* cos(phi_c / 2), sin(phi_c / 2) */
     double p5_Vcx_Vc, p5_Vcy_Vc, p8_Vc2; /* p5 Vcx |Vc|, p5 Vcy |Vc|, p8 |Vc|^2 */
 } current_terms;
 
 static current_terms current_of(const rov_ctrl_params *par)
 {
     current_terms cu;
-    cu.Vc = hypot(par->Vcx, par->Vcy);
-    cu.phi_c = atan2(par->Vcy, par->Vcx);
+    cu.Vc = norm2(par->Vcx, par->Vcy);
+    if (!(cu.Vc > 0.0)) {
+        /* no current: phi_c does not matter (p8 |Vc|^2 = 0); atan2(0, 0) = 0 */
+        cu.ch_c = 1.0;
+        cu.sh_c = 0.0;
+    } else if (par->Vcx >= 0.0) {
+        cu.ch_c = sqrt(0.5 * (1.0 + par->Vcx / cu.Vc));
+        cu.sh_c = par->Vcy / cu.Vc / (2.0 * cu.ch_c);
+    } else {
+        /* phi_c in (pi/2, pi] for Vcy >= +0, [-pi, -pi/2) for Vcy <= -0, as atan2 */
+        cu.sh_c = copysign(sqrt(0.5 * (1.0 - par->Vcx / cu.Vc)), par->Vcy);
+        cu.ch_c = par->Vcy / cu.Vc / (2.0 * cu.sh_c);
+    }
     cu.p5_Vcx_Vc = par->p5 * par->Vcx * cu.Vc;
     cu.p5_Vcy_Vc = par->p5 * par->Vcy * cu.Vc;
     cu.p8_Vc2 = par->p8 * cu.Vc * cu.Vc;
     return cu;
-}
-
-/* What eq. (2) and (4) take from a heading phi, computed once for all the uses of one phi: cos phi,
- * sin phi and the current's sin((phi - phi_c) / 2). */
-typedef struct {
-    double c, s;     /* cos phi, sin phi */
-    double sin_half; /* sin((phi - phi_c) / 2) */
-} heading;
-
-static heading heading_of(double phi, const current_terms *cu)
-{
-    heading hd;
-    hd.c = cos(phi);
-    hd.s = sin(phi);
-    hd.sin_half = sin((phi - cu->phi_c) / 2.0);
-    return hd;
 }
 
 /* [S, B, C] of eq. (2) for thrusts T: the sums K T. */
@@ -367,7 +427,7 @@ void rov_ctrl_thrust_map(double phi, const double T[ROV_CTRL_NT], double d_a, do
     double sbc[3];
     hd.c = cos(phi);
     hd.s = sin(phi);
-    hd.sin_half = 0.0; /* not used by force_of_sbc */
+    hd.ch = hd.sh = 0.0; /* not used by force_of_sbc */
     thrust_sbc(T, sbc);
     force_of_sbc(&hd, sbc, d_a, F);
 }
@@ -388,12 +448,14 @@ static void nominal_fv(const rov_ctrl_params *par, const current_terms *cu, cons
 {
     const double c3 = hd->c, s3 = hd->s;
     const double xb1 = xi[0] - par->Vcx, xb2 = xi[1] - par->Vcy;
-    const double Nz = hypot(xb1, xb2);
+    const double Nz = norm2(xb1, xb2);
+    /* sin((phi - phi_c) / 2) by the difference formula */
+    const double sin_half = hd->sh * cu->ch_c - hd->ch * cu->sh_c;
     const double f4 = (par->p2 * fabs(c3) + par->p3 * fabs(s3)) / par->p1;
     const double f5 = (par->p2 * fabs(s3) + par->p3 * fabs(c3)) / par->p1;
     const double phi4 = (-par->p4 * zp[0] + cu->p5_Vcx_Vc) / par->p1;
     const double phi5 = (-par->p4 * zp[1] + cu->p5_Vcy_Vc) / par->p1;
-    const double phi6 = -(cu->p8_Vc2 * hd->sin_half + par->p9) / par->p6;
+    const double phi6 = -(cu->p8_Vc2 * sin_half + par->p9) / par->p6;
     a[0] = -f4 * xb1 * Nz + phi4;
     a[1] = -f5 * xb2 * Nz + phi5;
     a[2] = -(par->p7 / par->p6) * xi[2] * fabs(xi[2]) + phi6;
@@ -413,10 +475,10 @@ static void pred_deriv(const rov_ctrl_params *par, const double y[6], const doub
 }
 
 /* The derivative of the prediction at a stage y (eq. 4 at y's heading) under the held command. */
-static void pred_stage(const rov_ctrl *c, const current_terms *cu, const double sbc[3],
-                       const double y[6], double dy[6])
+static void pred_stage(const rov_ctrl *c, const current_terms *cu, const heading *hb,
+                       const double sbc[3], const double y[6], double dy[6])
 {
-    const heading hs = heading_of(y[5], cu);
+    const heading hs = heading_near(hb, c->zh[2], y[5]);
     double a[3], F[3];
     nominal_fv(&c->par, cu, &hs, y + 3, y, a);
     force_of_sbc(&hs, sbc, c->par.d_a, F);
@@ -424,10 +486,11 @@ static void pred_stage(const rov_ctrl *c, const current_terms *cu, const double 
 }
 
 /* Mean of the prediction from t to t+h: the nominal model (4) with the held command and the
- * disturbance estimate held (its random-walk model), RK4 sub-steps of at most h_obs_max.  cu is
- * the current's terms, fv0 = f_v where the prediction starts (compute_command's): with the
- * command's force c->u it is the first stage. */
-static void predict_mean(rov_ctrl *c, double h, const current_terms *cu, const double fv0[3])
+ * disturbance estimate held (its random-walk model), RK4 sub-steps of at most h_obs_max.  hd is
+ * the heading of zh[2], where the prediction starts, cu the current's terms, fv0 = f_v at the
+ * start (compute_command's): with the command's force c->u it is the first stage. */
+static void predict_mean(rov_ctrl *c, double h, const heading *hd, const current_terms *cu,
+                         const double fv0[3])
 {
     const rov_ctrl_params *par = &c->par;
     double y[6], k1[6], k2[6], k3[6], k4[6], yt[6], sbc[3];
@@ -447,16 +510,16 @@ static void predict_mean(rov_ctrl *c, double h, const current_terms *cu, const d
         if (j == 0)
             pred_deriv(par, y, fv0, c->u, c->d_hat, k1);
         else
-            pred_stage(c, cu, sbc, y, k1);
+            pred_stage(c, cu, hd, sbc, y, k1);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k1[i];
-        pred_stage(c, cu, sbc, yt, k2);
+        pred_stage(c, cu, hd, sbc, yt, k2);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + 0.5 * dt * k2[i];
-        pred_stage(c, cu, sbc, yt, k3);
+        pred_stage(c, cu, hd, sbc, yt, k3);
         for (i = 0; i < 6; ++i)
             yt[i] = y[i] + dt * k3[i];
-        pred_stage(c, cu, sbc, yt, k4);
+        pred_stage(c, cu, hd, sbc, yt, k4);
         for (i = 0; i < 6; ++i)
             y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -689,43 +752,34 @@ int rov_ctrl_fdi_state(const rov_ctrl *c)
     return c->armed ? ROV_FDI_MONITORING : ROV_FDI_IDLE;
 }
 
-/* det of a 3x3 matrix, expanded along its first row */
-static double det3(double A[3][3])
-{
-    return A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) - A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0])
-           + A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
-}
-
 /* Thrust allocation: thruster `fixed` (0-based) delivers T_fixed, the other three produce the
  * rest of F_des.  Saturation is consistent: only the demanded part is scaled, by the largest
  * factor in [0, 1] that keeps every command within T_max, so the direction of the demanded
  * generalised force is kept (the constant part from the fixed thruster is always honoured).
  *
- * [S, B, C] = K_idx a over the three free thrusters is solved by Cramer's rule (every 3-column
- * subset of K has determinant +-4).  The fixed thruster's own force -K_f T_fixed needs no solve:
- * K n = 0 for n = K_NULL, so it is produced by cf_j = n_j n_f T_fixed (exactly what the Cramer
- * solve gave: every term of it is a small integer times T_fixed). */
+ * The 3x3 systems [S, B, C] = K_idx x over the three free thrusters are solved in closed form (no
+ * Cramer solve): K K^T = 4 I and K n = 0 for n = K_NULL, so x = K^T sbc / 4 moved along n until
+ * the fixed thruster f carries nothing, x_j = (K_j . sbc - n_j n_f K_f . sbc) / 4, solves it, and
+ * the fixed thruster's own force -K_f T_fixed is produced by x_j = n_j n_f T_fixed (exactly: the
+ * Cramer solve gave the same, every subset of K having determinant +-4).  The free part rounds
+ * differently from the Cramer solve it replaces, by an ulp or two of the thrust. */
 static double allocate(const rov_ctrl_params *par, const heading *hd, const double F_des[3],
                        int fixed, double T_fixed, double T[ROV_CTRL_NT])
 {
-    double sbc[3], M[3][3], a[3], cf[3], det;
+    double sbc[3], a[3], cf[3], p_fixed;
     double sigma = 1.0;
-    int idx[3], n = 0, j, r;
+    int idx[3], n = 0, j;
     for (j = 0; j < ROV_CTRL_NT; ++j)
         if (j != fixed)
             idx[n++] = j;
-    for (r = 0; r < 3; ++r)
-        for (j = 0; j < 3; ++j)
-            M[r][j] = K_MAP[r][idx[j]];
-    det = det3(M);
     world_to_body(hd, par->d_a, F_des, sbc);
+    p_fixed = K_MAP[0][fixed] * sbc[0] + K_MAP[1][fixed] * sbc[1] + K_MAP[2][fixed] * sbc[2];
     for (j = 0; j < 3; ++j) {
-        double A[3][3];
-        memcpy(A, M, sizeof A);
-        for (r = 0; r < 3; ++r)
-            A[r][j] = sbc[r];
-        a[j] = det3(A) / det;
-        cf[j] = K_NULL[idx[j]] * K_NULL[fixed] * T_fixed;
+        const int k = idx[j];
+        const double nn = K_NULL[k] * K_NULL[fixed];
+        const double p_k = K_MAP[0][k] * sbc[0] + K_MAP[1][k] * sbc[1] + K_MAP[2][k] * sbc[2];
+        a[j] = (p_k - nn * p_fixed) / 4.0;
+        cf[j] = nn * T_fixed;
     }
     for (j = 0; j < 3; ++j) {
         const double lim = a[j] >= 0.0 ? par->T_max : -par->T_max;
@@ -1034,8 +1088,8 @@ static void start_at(rov_ctrl *c, double t0, const double zp0[3], const double z
     ref_plan(c, t0, zd);
     ref_eval(c, t0);
     {
+        const heading hd = heading_of(c->zh[2]);
         const current_terms cu = current_of(par);
-        const heading hd = heading_of(c->zh[2], &cu);
         double fv[3];
         compute_command(c, &hd, &cu, fv);
     }
@@ -1220,8 +1274,8 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
 
     /* the heading estimate is final for this step: one sincos serves the detection, the command
      * and the first stage of the prediction */
+    hd = heading_of(n->zh[2]);
     cu = current_of(&n->par);
-    hd = heading_of(n->zh[2], &cu);
     if (n->par.fdi_enabled)
         fdi_update(n, t, h, &hd);
     for (i = 0; i < 3; ++i) {
@@ -1232,7 +1286,7 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
         n->d_ctrl[i] += g * (n->d_hat[i] - n->d_ctrl[i]);
     }
     compute_command(n, &hd, &cu, fv0);
-    predict_mean(n, h, &cu, fv0);
+    predict_mean(n, h, &hd, &cu, fv0);
     predict_cov(n, h);
 
     if (!rov_ctrl_finite(n)) {
