@@ -53,11 +53,23 @@ typedef struct {
 } rov_plant_params;
 
 typedef struct {
+    double key[2];          /* Vcx, Vcy these constants belong to */
+    double ok;              /* 1.0 once computed (a zeroed block is not a valid cache) */
+    double Vc_abs;          /* |Vc| = hypot(Vcx, Vcy) */
+    double cos_hc, sin_hc;  /* cos(phi_c / 2), sin(phi_c / 2), phi_c = atan2(Vcy, Vcx) */
+} rov_current;
+
+typedef struct {
     rov_plant_params par;
     double t;
     double z[ROV_PLANT_NZ];
     double T_cmd[ROV_PLANT_NT]; /* commanded thrust, held over a step */
     double T_pre;               /* T_j(t_j^-) of eq. (12), latched when the fault time is crossed */
+    /* The current's constants of eq. (1) (|Vc|, phi_c and cos, sin of phi_c / 2) for the current
+     * cur.key, computed once when the current changes instead of every step (hypot, atan2 and a
+     * sincos cost more than a 1 ms step's RK4).  Used only while cur.ok = 1 and cur.key holds
+     * par.Vcx, par.Vcy bit for bit (rov_plant_update_current); a zeroed block is simply stale. */
+    rov_current cur;
     /* sensor (used only when rov_sensor_on(&par.sensor)) */
     double t_start;                /* time of sample 0: the start time of rov_plant_init */
     double sensor_k;               /* index of the held sample (an integer >= 0, <= ROV_SENSOR_MAX_INDEX) */
@@ -83,6 +95,18 @@ void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLAN
 /* dz/dt of eq. (1)-(2) for the given actual thrusts. */
 void rov_plant_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
                            const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ]);
+
+/* dz/dt of eq. (1)-(2) at m's state and parameters, with m's cached current constants when they
+ * are those of m->par (else computed here): the same numbers as rov_plant_derivatives. */
+void rov_plant_model_derivatives(const rov_plant *m, const double z[ROV_PLANT_NZ],
+                                 const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ]);
+
+/* Bring m->cur up to date with m->par.Vcx, m->par.Vcy (a no-op when it is). */
+void rov_plant_update_current(rov_plant *m);
+
+/* 0 if m->cur is either stale (not used) or exactly the constants of its key; -1 otherwise (a
+ * model block from an FMU state must not carry a cache that disagrees with its current). */
+int rov_plant_check_current(const rov_plant *m);
 
 /* Latch T_j(t_j^-) if t has reached fault_time (for Model Exchange time events). */
 void rov_plant_update_fault(rov_plant *m, double t);

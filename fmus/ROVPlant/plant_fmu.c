@@ -69,6 +69,7 @@ static void plant_inputs(void *model, const void *vars) {
     m->T_cmd[3] = v->T4;
     m->par.Vcx = v->Vcx; /* tunable */
     m->par.Vcy = v->Vcy;
+    rov_plant_update_current(m); /* |Vc|, phi_c recomputed only when the current changed */
 }
 
 static void plant_outputs(const void *model, void *vars, double t) {
@@ -76,7 +77,7 @@ static void plant_outputs(const void *model, void *vars, double t) {
     ROVPlant_vars *v = (ROVPlant_vars *)vars;
     double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ], meas[ROV_SENSOR_NCH];
     rov_plant_actual_thrust(m, t, T);
-    rov_plant_derivatives(&m->par, m->z, T, dz);
+    rov_plant_model_derivatives(m, m->z, T, dz);
     rov_plant_measured(m, meas);
     v->x_meas = meas[0];
     v->y_meas = meas[1];
@@ -107,14 +108,19 @@ static int plant_do_step(fmu_ctx *ctx, void *model, double t, double h, char *ms
     rov_plant *m = (rov_plant *)model;
     const int was_latched = m->fault_latched;
     m->t = t; /* the importer's communication point (checked by the layer) is the time base */
-    /* a garbage step (h = 1e300) would run for ever: refuse it (ROV_PLANT_MAX_SUBSTEPS, finding H1) */
-    if (rov_plant_check_step(m, h, msg, msg_len) != 0) return -1;
-    if (rov_plant_step(m, h) != 0) {
+    /* a garbage step (h = 1e300) would run for ever: rov_plant_step refuses it with -2 before
+     * anything changes (ROV_PLANT_MAX_SUBSTEPS, finding H1); its check, run again, says why */
+    const int rc = rov_plant_step(m, h);
+    if (rc == -2) {
+        if (rov_plant_check_step(m, h, msg, msg_len) == 0) snprintf(msg, msg_len, "step h = %g s refused", h);
+        return -1;
+    }
+    if (rc != 0) {
         /* rov_plant_step keeps the old state; name the culprit if eq. (1) already overflows there */
         double T[ROV_PLANT_NT], dz[ROV_PLANT_NZ];
         int i;
         rov_plant_actual_thrust(m, t, T);
-        rov_plant_derivatives(&m->par, m->z, T, dz);
+        rov_plant_model_derivatives(m, m->z, T, dz);
         for (i = 0; i < ROV_PLANT_NZ && isfinite(dz[i]); i++) {}
         snprintf(msg, msg_len,
                  "the integration produced a non-finite state (%s%s%s); the state is kept at t = %.17g: "
@@ -164,6 +170,11 @@ int ROVPlant_check_state(const void *model, char *msg, size_t msg_len) {
             return -1;
         }
     }
+    if (rov_plant_check_current(m) != 0) {
+        snprintf(msg, msg_len, "cached current constants do not belong to their current (%g, %g) m/s", m->cur.key[0],
+                 m->cur.key[1]);
+        return -1;
+    }
     return 0;
 }
 
@@ -183,7 +194,7 @@ static int plant_derivatives(const void *model, double t, double *dx, char *msg,
     const rov_plant *m = (const rov_plant *)model;
     double T[ROV_PLANT_NT];
     rov_plant_actual_thrust(m, t, T);
-    rov_plant_derivatives(&m->par, m->z, T, dx);
+    rov_plant_model_derivatives(m, m->z, T, dx);
     for (int i = 0; i < ROV_PLANT_NZ; i++) {
         if (!isfinite(dx[i])) {
             snprintf(msg, msg_len, "der(%s) = %g is not finite", state_names[i], dx[i]);

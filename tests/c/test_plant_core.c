@@ -1023,6 +1023,166 @@ static void test_sensor_model_exchange(void)
     CHECK(rov_plant_sensor_event(&m, 0.03, &t_next) == 0, "no events with the sensor off");
 }
 
+/* eq. (1)-(2) as written, with libm's cos(phi), sin(phi), sin((phi - phi_c) / 2) and |Vc|, phi_c
+ * formed here: the reference the plant's one-sincos form (half angle from a grid point, cached
+ * current) must stay within a few ulp of.  *scale is the sum of the magnitudes of each equation's
+ * terms, what a rounding error is relative to. */
+static void reference_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
+                                  const double T[ROV_PLANT_NT], double dz[ROV_PLANT_NZ],
+                                  double scale[ROV_PLANT_NZ])
+{
+    const double ca = cos(M_PI / 4.0), sa = sin(M_PI / 4.0);
+    const double cphi = cos(z[2]), sphi = sin(z[2]);
+    const double S = T[0] + T[1] + T[2] + T[3], B = -T[0] - T[1] + T[2] + T[3];
+    const double C = -T[0] + T[1] - T[2] + T[3];
+    const double Vc = hypot(par->Vcx, par->Vcy), phi_c = atan2(par->Vcy, par->Vcx);
+    const double Vx = z[3] - par->Vcx, Vy = z[4] - par->Vcy, V = sqrt(Vx * Vx + Vy * Vy);
+    const double ac = fabs(cphi), as = fabs(sphi);
+    const double dx = (par->p2 * ac + par->p3 * as) * Vx * V, dy = (par->p2 * as + par->p3 * ac) * Vy * V;
+    const double m8 = par->p8 * Vc * Vc * sin(0.5 * (z[2] - phi_c));
+    int i;
+    for (i = 0; i < 3; ++i) {
+        dz[i] = z[i + 3];
+        scale[i] = fabs(z[i + 3]);
+    }
+    dz[3] = (cphi * S * ca - sphi * B * sa - dx - par->p4 * z[0] + par->p5 * par->Vcx * Vc) / par->p1;
+    dz[4] = (sphi * S * ca + cphi * B * sa - dy - par->p4 * z[1] + par->p5 * par->Vcy * Vc) / par->p1;
+    dz[5] = (C * par->d_a - par->p7 * z[5] * fabs(z[5]) - m8 - par->p9) / par->p6;
+    scale[3] = (fabs(S) + fabs(B) + fabs(dx) + fabs(par->p4 * z[0]) + fabs(par->p5 * par->Vcx * Vc)) / par->p1;
+    scale[4] = (fabs(S) + fabs(B) + fabs(dy) + fabs(par->p4 * z[1]) + fabs(par->p5 * par->Vcy * Vc)) / par->p1;
+    scale[5] = (fabs(C * par->d_a) + fabs(par->p7 * z[5] * z[5]) + par->p8 * Vc * Vc + par->p9) / par->p6;
+}
+
+/* The plant computes cos phi, sin phi and the current's half-angle term from one sin/cos of phi / 2
+ * (Taylor-corrected from a grid point k / 16), with |Vc| and phi_c cached per current: within
+ * 1e-15 of each term's scale of the formula with libm (plus the rounding of phi itself, 2 eps |phi|), over phi across grid points and cell
+ * edges, near +-pi/2 and pi, for large |phi| and past the grid's range (libm directly), for
+ * currents from every direction (also -0.0, whose phi_c is pi). */
+static void test_one_sincos_form(void)
+{
+    static const double phis[] = {0.0, -0.0, 1e-300, 0.03125, 0.03125 - 1e-17, 0.0625, -0.0625 + 1e-16,
+                                  0.5235987755982988, 1.5707963267948966, -1.5707963267948966, 3.141592653589793,
+                                  -2.9, 6.2831853071795862, 40.03124, -123.456, 1e5 + 0.3, 1e9 - 0.7, 3e9, -7e12};
+    static const double currents[][2] = {{0.1, 0.1}, {0.0, 0.0}, {-0.0, 0.0}, {-0.3, 0.0}, {-0.3, -0.0},
+                                         {0.0, -0.25}, {0.2, -0.05}};
+    const double T[ROV_PLANT_NT] = {1200.0, -800.0, 2500.0, -3000.0};
+    size_t i, j;
+    int k, bad = 0;
+    double worst = 0.0;
+    for (j = 0; j < sizeof currents / sizeof currents[0]; ++j) {
+        rov_plant_params par;
+        rov_plant m;
+        rov_plant_default_params(&par);
+        par.Vcx = currents[j][0];
+        par.Vcy = currents[j][1];
+        rov_plant_init(&m, &par, 0.0);
+        for (i = 0; i < sizeof phis / sizeof phis[0]; ++i) {
+            const double z[ROV_PLANT_NZ] = {0.7, -1.3, phis[i], 0.4, -0.2, 0.9};
+            double dz[ROV_PLANT_NZ], dm[ROV_PLANT_NZ], ref[ROV_PLANT_NZ], scale[ROV_PLANT_NZ];
+            rov_plant_derivatives(&par, z, T, dz);
+            rov_plant_model_derivatives(&m, z, T, dm);
+            reference_derivatives(&par, z, T, ref, scale);
+            for (k = 0; k < ROV_PLANT_NZ; ++k) {
+                const double e = fabs(dz[k] - ref[k]) / scale[k];
+                if (e > worst)
+                    worst = e;
+                /* + 2 eps |phi|: the reference's own phi - phi_c (and libm's reduction of a large
+                 * phi) is rounded to ulp(phi), which moves its sine by that much */
+                if (!(e <= 1e-15 + 2.0 * DBL_EPSILON * fabs(phis[i])) || memcmp(&dz[k], &dm[k], sizeof dz[k]) != 0) {
+                    ++bad;
+                    printf("  phi %.17g, Vc (%g, %g), dz[%d] = %.17g, model %.17g, reference %.17g\n", phis[i],
+                           currents[j][0], currents[j][1], k, dz[k], dm[k], ref[k]);
+                }
+            }
+        }
+    }
+    CHECK(bad == 0, "%d derivatives off the libm formula by more than 1e-15 of their scale "
+                    "(or cached and uncached current differ); worst %.3g", bad, worst);
+}
+
+/* The current's constants are cached in the model block: a change of par.Vcx, par.Vcy (the
+ * tunable current, or a caller writing it) is seen by the next step and by the derivatives even
+ * before rov_plant_update_current, and check_current refuses a cache that lies about its key. */
+static void test_current_cache(void)
+{
+    rov_plant_params par;
+    rov_plant a, b, z;
+    const double T[ROV_PLANT_NT] = {500.0, 500.0, -200.0, 100.0};
+    double da[ROV_PLANT_NZ], db[ROV_PLANT_NZ];
+    int i;
+    rov_plant_default_params(&par);
+    rov_plant_init(&a, &par, 0.0);
+    CHECK(rov_plant_check_current(&a) == 0, "a fresh cache is consistent");
+    a.par.Vcx = -0.2; /* no update call: the cache is stale, not used */
+    par.Vcx = -0.2;
+    rov_plant_init(&b, &par, 0.0);
+    for (i = 0; i < ROV_PLANT_NT; ++i)
+        a.T_cmd[i] = b.T_cmd[i] = T[i];
+    rov_plant_model_derivatives(&a, a.z, T, da);
+    rov_plant_model_derivatives(&b, b.z, T, db);
+    CHECK(memcmp(da, db, sizeof da) == 0, "a stale cache is not used by the derivatives");
+    CHECK(rov_plant_check_current(&a) == 0, "a stale cache is not an inconsistent one");
+    CHECK(rov_plant_step(&a, 0.01) == 0 && rov_plant_step(&b, 0.01) == 0 && memcmp(a.z, b.z, sizeof a.z) == 0,
+          "the step brings the cache up to date: same state as a plant started with that current");
+    CHECK(memcmp(&a.cur, &b.cur, sizeof a.cur) == 0, "updated cache = the cache of that current");
+    a.cur.sin_hc = -a.cur.sin_hc;
+    CHECK(rov_plant_check_current(&a) == -1, "a cache that disagrees with its key is refused");
+    memset(&z, 0, sizeof z);
+    CHECK(rov_plant_check_current(&z) == 0, "a zeroed block's cache is stale (ok = 0), not refused");
+}
+
+/* A step against classic RK4 written out here with the libm formula: the plant's grid-point
+ * sin/cos must follow phi across many cells of its grid (phi_dot 6 rad/s over 0.1 s: 0.6 rad,
+ * ten cells) and in both directions, to within 1e-13 of each state's scale. */
+static void test_step_matches_reference_rk4(void)
+{
+    static const double spins[] = {6.0, -6.0, 0.05};
+    size_t j;
+    for (j = 0; j < sizeof spins / sizeof spins[0]; ++j) {
+        rov_plant_params par;
+        rov_plant m;
+        const double T[ROV_PLANT_NT] = {1500.0, -700.0, 2200.0, -2900.0};
+        const double h = 0.1;
+        double z[ROV_PLANT_NZ] = {0.3, -0.4, 1.2, 0.5, -0.3, 0.0};
+        double k1[ROV_PLANT_NZ], k2[ROV_PLANT_NZ], k3[ROV_PLANT_NZ], k4[ROV_PLANT_NZ], zt[ROV_PLANT_NZ];
+        double sc[ROV_PLANT_NZ], worst = 0.0;
+        int n, i;
+        z[5] = spins[j];
+        rov_plant_default_params(&par);
+        par.Vcx = -0.15;
+        par.Vcy = 0.22;
+        for (i = 0; i < ROV_PLANT_NZ; ++i)
+            par.z0[i] = z[i];
+        rov_plant_init(&m, &par, 0.0);
+        for (i = 0; i < ROV_PLANT_NT; ++i)
+            m.T_cmd[i] = T[i];
+        CHECK(rov_plant_step(&m, h) == 0, "step");
+        for (n = 0; n < 100; ++n) { /* h / h_max = 100 sub-steps of 1 ms */
+            const double dt = h / 100.0;
+            reference_derivatives(&par, z, T, k1, sc);
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                zt[i] = z[i] + 0.5 * dt * k1[i];
+            reference_derivatives(&par, zt, T, k2, sc);
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                zt[i] = z[i] + 0.5 * dt * k2[i];
+            reference_derivatives(&par, zt, T, k3, sc);
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                zt[i] = z[i] + dt * k3[i];
+            reference_derivatives(&par, zt, T, k4, sc);
+            for (i = 0; i < ROV_PLANT_NZ; ++i)
+                z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        for (i = 0; i < ROV_PLANT_NZ; ++i) {
+            const double e = fabs(m.z[i] - z[i]) / (fabs(z[i]) + fabs(z[i < 3 ? i + 3 : i]) * h + 1e-3);
+            if (e > worst)
+                worst = e;
+        }
+        CHECK(worst <= 1e-13, "phi_dot %g: the step is %.3g (relative) off RK4 with the libm formula", spins[j],
+              worst);
+        CHECK(fabs(m.z[2] - par.z0[2]) > 0.5 * fabs(spins[j]) * h, "phi moved (%g rad)", m.z[2] - par.z0[2]);
+    }
+}
+
 int main(void)
 {
     test_defaults();
@@ -1031,6 +1191,9 @@ int main(void)
     test_equilibrium_and_current();
     test_drag_terms();
     test_thruster_map();
+    test_one_sincos_form();
+    test_current_cache();
+    test_step_matches_reference_rk4();
     test_symmetry_in_motion();
     test_saturation();
     test_fault_values();
