@@ -364,9 +364,12 @@ def c_vars_h(spec: ModelSpec) -> str:
     lines = [_banner(spec), f"#ifndef {up}_VARS_H", f"#define {up}_VARS_H", "",
              '#include "fmu_layer.h"', "",
              f'#define {up}_GUID "{spec.guid()}"', "",
-             f"/* One member per FMI variable (Real: double, Integer and Boolean: int). */",
+             f"/* One member per FMI variable (Real: double, Integer and Boolean: int); the Real outputs",
+             f" * first and adjacent, so that the layer's finiteness check after a step is one sum over",
+             f" * one run of doubles (fmu_outputs_finite), the others in the spec's order. */",
              "typedef struct {"]
-    for v in spec.variables:
+    real_out = [v for v in spec.variables if v.type == "Real" and v.causality == "output"]
+    for v in real_out + [v for v in spec.variables if not (v.type == "Real" and v.causality == "output")]:
         unit = f" [{v.unit}]" if v.unit else ""
         lines.append(f"    {_C_TYPE[v.type]} {v.field}; /* vr {v.vr}: {v.name}, {v.causality}{unit} */")
     lines += [f"}} {mid}_vars;", "", f"enum {mid}_vr {{"]

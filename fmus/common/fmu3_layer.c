@@ -244,9 +244,7 @@ static int n_values_ok(const fmu_instance *c, const char *fn, size_t nvr, size_t
                              size_t nValues) {                                                     \
         ENTER("fmi3Get" #NAME, M_GET);                                                             \
         if (!n_values_ok(c, "fmi3Get" #NAME, nvr, nValues)) return fmi3Error;                      \
-        if (fmu_get_prologue(c, "fmi3Get" #NAME, KIND, vr, nvr, values) != 0) return fmi3Error;    \
-        fmu_get_values(c, vr, nvr, values, EL);                                                    \
-        return fmi3OK;                                                                             \
+        return (fmi3Status)fmu_get(c, "fmi3Get" #NAME, KIND, vr, nvr, values, EL);                 \
     }
 
 #define SETTER(NAME, CTYPE, KIND, EL, MASK)                                                        \
@@ -266,6 +264,12 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     if (vr == NULL || values == NULL) {
         LOG_ERR(c, "fmi3GetFloat64: vr[] and value[] must not be NULL when nvr = %zu", nvr);
         return fmi3Error;
+    }
+    {
+        size_t i = 0;
+        while (i < nvr && vr[i] != FMU_TIME_VR) i++;
+        if (i == nvr) /* no time among them: the getters' common path */
+            return (fmi3Status)fmu_get(c, "fmi3GetFloat64", FMU_REAL, vr, nvr, values, EL_DOUBLE);
     }
     for (size_t i = 0; i < nvr; i++)
         if (vr[i] != FMU_TIME_VR && fmu_typed_var(c, "fmi3GetFloat64", FMU_REAL, vr[i]) == NULL) return fmi3Error;
@@ -289,7 +293,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
             return fmi3Error;
         }
     }
-    return STATUS(fmu_set_values(c, "fmi3SetFloat64", FMU_REAL, vr, nvr, values, EL_DOUBLE));
+    return (fmi3Status)fmu_set(c, "fmi3SetFloat64", FMU_REAL, vr, nvr, values, EL_DOUBLE);
 }
 
 GETTER(Int32, fmi3Int32, FMU_INTEGER, EL_INT)

@@ -58,6 +58,11 @@ typedef void (*fmu_emit_fn)(const fmu_instance *c, int status, const char *categ
 /* Element type of a value array in the importer's API (fmi2Boolean is an int, fmi3Boolean a bool). */
 typedef enum { EL_DOUBLE, EL_INT, EL_BOOL } fmu_elem;
 
+#define FMU_INSTANCE_MAGIC 0x32494d46u /* "FMI2" (kept: both layers' instances, told apart by generation) */
+/* Runs of contiguous Real outputs in vars that fmu_outputs_finite sums (a model with more runs is
+ * scanned element by element, as every model is when the sum is not finite). */
+#define FMU_OUT_RUNS 16
+
 struct fmu_instance {
     uint32_t magic;
     int generation;                 /* 2 or 3: names states and types in messages, snapshot magic */
@@ -79,7 +84,25 @@ struct fmu_instance {
     void *vars;
     void *vars_backup;
     void *mdata;
+    /* The model's Real outputs as runs (byte offset in vars, count) of adjacent doubles, from the
+     * variable table at instantiation; n_out_runs > FMU_OUT_RUNS: too many, scan them one by one. */
+    size_t n_out_runs;
+    size_t out_run[FMU_OUT_RUNS][2];
+    /* Direct value-reference table of the getters' and setters' common case, built at
+     * instantiation: slot[vr - slot_base] (vr - slot_base < n_slot) is FMU_SLOT_NONE or
+     *   run << 24 | byte offset in vars << 3 | FMU_SLOT_PLAIN_INPUT | fmu_type,
+     * run = how many plain inputs from this one on have consecutive vrs and adjacent doubles
+     * (0 if this is none, at most 255; a setter's run of them is checked and copied at once). */
+    unsigned int slot_base;
+    size_t n_slot;
+    uint32_t *slot;
 };
+#define FMU_SLOT_NONE 0xffffffffu      /* type bits 3: no type matches */
+#define FMU_SLOT_TYPE 3u
+#define FMU_SLOT_PLAIN_INPUT 4u        /* a Real input without declared range: only finiteness to check */
+#define FMU_SLOT_SHIFT 3
+#define FMU_SLOT_OFFSET_MAX 0x1fffffu    /* offsets of 21 bits; a larger one gets FMU_SLOT_NONE */
+#define FMU_SLOT_RUN_SHIFT 24
 
 /* Logging */
 void fmu_vlog(const fmu_instance *c, int status, int category, const char *fmt, va_list ap);
@@ -88,9 +111,25 @@ void fmu_logf(const fmu_instance *c, int status, int category, const char *fmt, 
 const char *fmu_state_name(const fmu_instance *c, int state);
 
 /* Instances */
-fmu_instance *fmu_as_instance(void *comp, const fmu_model *model);
-/* The allowed-states mask and (need_type >= 0) the interface type; 0 (logged) if refused. */
-int fmu_enter(fmu_instance *c, int mask, const char *fn, int need_type);
+/* A component from another FMU built on this layer has the same magic but another model.  Inline,
+ * as fmu_enter: they run on every call of every entry point. */
+static inline fmu_instance *fmu_as_instance(void *comp, const fmu_model *model) {
+    fmu_instance *c = (fmu_instance *)comp;
+    if (c == NULL || c->magic != FMU_INSTANCE_MAGIC || c->model != model) return NULL;
+    return c;
+}
+/* The common case of fmu_enter: allowed, and no call trace to log (logAll off). */
+static inline int fmu_enter_allowed(const fmu_instance *c, int mask, int need_type) {
+    return !(c->log_mask & (1u << LOG_ALL)) && (need_type < 0 || c->type == need_type) && (c->state & mask);
+}
+/* fmu_enter's checks with the trace and the reasons logged: 0 if refused. */
+int fmu_enter_checked(fmu_instance *c, int mask, const char *fn, int need_type);
+/* The allowed-states mask and (need_type >= 0) the interface type; 0 (logged) if refused.  The
+ * common case (allowed, logAll off) is decided here; anything else goes through the logged path. */
+static inline int fmu_enter(fmu_instance *c, int mask, const char *fn, int need_type) {
+    if (c != NULL && fmu_enter_allowed(c, mask, need_type)) return 1;
+    return fmu_enter_checked(c, mask, fn, need_type);
+}
 /* A new instance in state Instantiated, or NULL (out of memory). */
 fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc)(size_t, size_t),
                                void (*dealloc)(void *), const char *name, int type, int logging_on, void *env,
@@ -111,9 +150,15 @@ const fmu_var_info *fmu_typed_var(const fmu_instance *c, const char *fn, int typ
 /* 0 if the values may be read (outputs made current), -1 logged. */
 int fmu_get_prologue(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *value);
 void fmu_get_values(const fmu_instance *c, const unsigned int vr[], size_t nvr, void *value, fmu_elem el);
+/* fmu_get_prologue, then fmu_get_values: FMU_OK, or FMU_ERROR logged (value[] then untouched).  The
+ * hot entry points return what these three return (a status of both standards: a tail call). */
+int fmu_get(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, void *value, fmu_elem el);
 /* Everything validated before anything changes: 0, or -1 logged with nothing changed. */
 int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
                    fmu_elem el);
+/* fmu_set_values as a status: FMU_OK or FMU_ERROR. */
+int fmu_set(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
+            fmu_elem el);
 
 /* Lifecycle */
 int fmu_setup(fmu_instance *c, const char *fn, int tol_defined, double tol, double start, int stop_defined, double stop);
@@ -122,6 +167,14 @@ int fmu_refresh(fmu_instance *c, const char *fn);
 int fmu_outputs_finite(fmu_instance *c, const char *fn);
 /* Co-Simulation step from tc (checked against the FMU time) by h; 0 or -1 logged. */
 int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h);
+
+/* The three calls of every co-simulation step, each whole in one call (entry check included; c
+ * may be NULL) so that the exported function is a tail call: FMU_OK or FMU_ERROR (logged), as
+ * fmu_enter with M_GET / M_SET_REAL / (ST_STEP_COMPLETE, Co-Simulation) followed by
+ * fmu_get / fmu_set / fmu_do_step. */
+int fmu_api_get_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]);
+int fmu_api_set_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, const double value[]);
+int fmu_api_do_step(fmu_instance *c, const char *fn, double tc, double h);
 
 /* Model Exchange */
 /* 1 if arr may be used, 0 if n = 0 (nothing to do), -1 (logged) if n is not the model's count or arr NULL. */

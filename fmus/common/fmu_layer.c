@@ -202,26 +202,21 @@ fmi2Status fmi2Reset(fmi2Component comp) {
 /* ---------------------------------------------------------------------------------------------- */
 
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    ENTER("fmi2GetReal", M_GET);
-    if (fmu_get_prologue(c, "fmi2GetReal", FMU_REAL, vr, nvr, value) != 0) return fmi2Error;
-    fmu_get_values(c, vr, nvr, value, EL_DOUBLE);
-    return fmi2OK;
+    /* hot: the entry check is in fmu_api_get_real, the same as ENTER's */
+    return (fmi2Status)fmu_api_get_real(as_instance(comp), "fmi2GetReal", vr, nvr, value);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[]) {
     ENTER("fmi2GetInteger", M_GET);
-    if (fmu_get_prologue(c, "fmi2GetInteger", FMU_INTEGER, vr, nvr, value) != 0) return fmi2Error;
-    fmu_get_values(c, vr, nvr, value, EL_INT);
-    return fmi2OK;
+    return (fmi2Status)fmu_get(c, "fmi2GetInteger", FMU_INTEGER, vr, nvr, value, EL_INT);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[]) {
     ENTER("fmi2GetBoolean", M_GET);
-    if (fmu_get_prologue(c, "fmi2GetBoolean", FMU_BOOLEAN, vr, nvr, value) != 0) return fmi2Error;
-    fmu_get_values(c, vr, nvr, value, EL_INT); /* fmi2Boolean is an int: 0 or 1 */
-    return fmi2OK;
+    /* fmi2Boolean is an int: 0 or 1 */
+    return (fmi2Status)fmu_get(c, "fmi2GetBoolean", FMU_BOOLEAN, vr, nvr, value, EL_INT);
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
@@ -232,8 +227,8 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
 }
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    ENTER("fmi2SetReal", M_SET_REAL);
-    return STATUS(fmu_set_values(c, "fmi2SetReal", FMU_REAL, vr, nvr, value, EL_DOUBLE));
+    /* hot: the entry check is in fmu_api_set_real, the same as ENTER's */
+    return (fmi2Status)fmu_api_set_real(as_instance(comp), "fmi2SetReal", vr, nvr, value);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -352,8 +347,9 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    ENTER_CS("fmi2DoStep", ST_STEP_COMPLETE);
-    return STATUS(fmu_do_step(c, "fmi2DoStep", currentCommunicationPoint, communicationStepSize));
+    /* hot: the entry check is in fmu_api_do_step, the same as ENTER_CS's */
+    return (fmi2Status)fmu_api_do_step(as_instance(comp), "fmi2DoStep", currentCommunicationPoint,
+                                       communicationStepSize);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component comp) {
