@@ -18,10 +18,6 @@
 #include <stdio.h>
 #include <string.h>
 
-/* Relative tolerance for currentCommunicationPoint against the FMU's own time: importers send
- * 0.30000000000000004 for 0.3 (t += h), which is 1.9e-16 relative; 1e-9 leaves room for 10^6
- * accumulated steps while still refusing a skipped or repeated step. */
-#define COMM_POINT_RTOL 1e-9
 
 const char *const fmu_log_category[LOG_N] = {"logEvents", "logStatusWarning", "logStatusError", "logStatusFatal",
                                              "logAll"};
@@ -236,21 +232,6 @@ static int build_model(fmu_instance *c, const char *fn) {
     return 0;
 }
 
-/* The sum of the Real outputs (runs of adjacent doubles, fmu_new_instance): finite if every output
- * is, so one test covers them all; an overflow of the sum (outputs near DBL_MAX) only sends the
- * check to the element-wise scan, which decides.  Unrolled: this runs after every step. */
-static inline double fmu_outputs_sum(const fmu_instance *c) {
-    double acc = 0.0;
-    for (size_t r = 0; r < c->n_out_runs; r++) {
-        const double *p = (const double *)(const void *)((const char *)c->vars + c->out_run[r][0]);
-        const size_t n = c->out_run[r][1];
-        size_t k = 0;
-        for (; k + 4 <= n; k += 4) acc += p[k] + p[k + 1] + p[k + 2] + p[k + 3];
-        for (; k < n; k++) acc += p[k];
-    }
-    return acc;
-}
-
 /* Outputs the importer reads must be finite: OMSimulator aborts on NaN, and a NaN fed to the next
  * FMU spreads silently.  0 (logged, outputs marked stale so every read reports it) if one is not. */
 int fmu_outputs_finite(fmu_instance *c, const char *fn) {
@@ -380,61 +361,21 @@ void fmu_get_values(const fmu_instance *c, const unsigned int vr[], size_t nvr, 
  * than looking every vr up a second time for the copy. */
 #define FAST_N 16
 
-/* The hot path's helpers are always inlined, so that the three calls of a step (fmu_api_*) run
- * without further calls in the common case; the layer's functions carry the fmu_ prefix, which
- * is how benchmarks/instructions.py tells the layer's cost from the model's. */
-#if defined(__GNUC__)
-#define FMU_HOT static inline __attribute__((always_inline))
-#define FMU_GENERAL static __attribute__((noinline)) /* a tail call: the hot path keeps no frame */
-#else
-#define FMU_HOT static inline
-#define FMU_GENERAL static
-#endif
 
 /* 1 if every vr[i] is in the direct table with (entry & mask) == want, their offsets in off[];
  * 0 if one is not (the caller then takes the general path, which knows why). */
 FMU_HOT int fmu_slots_match(const fmu_instance *c, const unsigned int vr[], size_t nvr, uint32_t mask, uint32_t want,
                             size_t off[]) {
     const uint32_t *slot = c->slot;
-    const unsigned int base = c->slot_base;
     const size_t n = c->n_slot;
     for (size_t i = 0; i < nvr; i++) {
-        const size_t k = (size_t)(vr[i] - base); /* wraps for vr < base: k >= n */
         uint32_t e;
-        if (k >= n) return 0;
-        e = slot[k];
+        if (vr[i] >= n) return 0;
+        e = slot[vr[i]];
         if ((e & mask) != want) return 0;
-        off[i] = e >> FMU_SLOT_SHIFT & FMU_SLOT_OFFSET_MAX;
+        off[i] = e >> FMU_SLOT_OFFSET_SHIFT;
     }
     return 1;
-}
-
-/* Outputs current (the state after a step): each vr looked up, checked and copied in one pass.
- * 1 if done; 0 at the first vr the direct table does not hold with this type, value[] then partly
- * written (FMI leaves it undefined after an error), and the general path refuses it by name. */
-FMU_HOT int fmu_get_current(const fmu_instance *c, int type, const unsigned int vr[], size_t nvr, void *value,
-                            fmu_elem el) {
-    const uint32_t *slot = c->slot;
-    const unsigned int base = c->slot_base;
-    const size_t n = c->n_slot;
-    const char *vars = (const char *)c->vars;
-    for (size_t i = 0; i < nvr; i++) {
-        const size_t k = (size_t)(vr[i] - base); /* wraps for vr < base: k >= n */
-        uint32_t e;
-        if (k >= n) return 0;
-        e = slot[k];
-        if ((e & FMU_SLOT_TYPE) != (uint32_t)type) return 0;
-        e = e >> FMU_SLOT_SHIFT & FMU_SLOT_OFFSET_MAX;
-        if (el == EL_DOUBLE) ((double *)value)[i] = *(const double *)(const void *)(vars + e);
-        else if (el == EL_INT) ((int *)value)[i] = *(const int *)(const void *)(vars + e);
-        else ((bool *)value)[i] = *(const int *)(const void *)(vars + e) != 0;
-    }
-    return 1;
-}
-
-/* fmu_refresh does nothing unless outputs are stale or the model is still to be built. */
-FMU_HOT int fmu_outputs_stale(const fmu_instance *c) {
-    return c->dirty || (c->state == ST_INIT_MODE && !c->initialized);
 }
 
 int fmu_get(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, void *value,
@@ -460,41 +401,9 @@ int fmu_get(fmu_instance *c, const char *fn, int type, const unsigned int vr[], 
     return FMU_OK;
 }
 
-/* What fmu_api_get_real does when its inline path does not apply. */
-FMU_GENERAL int fmu_get_real_general(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]) {
+int fmu_api_get_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]) {
     if (!fmu_enter(c, M_GET, fn, -1)) return FMU_ERROR;
     return fmu_get(c, fn, FMU_REAL, vr, nvr, value, EL_DOUBLE);
-}
-
-int fmu_api_get_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]) {
-    if (c != NULL && fmu_enter_allowed(c, M_GET, -1) && vr != NULL && value != NULL && !fmu_outputs_stale(c) &&
-        fmu_get_current(c, FMU_REAL, vr, nvr, value, EL_DOUBLE))
-        return FMU_OK;
-    return fmu_get_real_general(c, fn, vr, nvr, value);
-}
-
-/* The common case of a setter, a step's inputs: Real inputs without a declared range (settable in
- * every state but ContinuousTimeMode, where the caller does not come here).  Of fmu_set_values'
- * checks only finiteness applies to them, and x * 0.0 is 0 for a finite x and NaN otherwise, so
- * one test of the sum covers all values.  1 if set; 0 if not (another variable, a non-finite
- * value): then nothing changed and the general path refuses or sets them, by name.  A run of
- * consecutive vrs onto adjacent doubles (the slot's run) is checked and copied as one block. */
-FMU_HOT int fmu_set_plain_run(fmu_instance *c, const unsigned int vr[], size_t nvr, const double x[]) {
-    const size_t k0 = (size_t)(vr[0] - c->slot_base);
-    const unsigned int v0 = vr[0];
-    double acc = 0.0;
-    double *dst;
-    size_t i;
-    if (k0 >= c->n_slot || (c->slot[k0] >> FMU_SLOT_RUN_SHIFT) < nvr) return 0;
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != v0 + i) return 0;
-        acc += x[i] * 0.0;
-    }
-    if (acc != 0.0) return 0;
-    dst = (double *)(void *)((char *)c->vars + (c->slot[k0] >> FMU_SLOT_SHIFT & FMU_SLOT_OFFSET_MAX));
-    for (i = 0; i < nvr; i++) dst[i] = x[i];
-    c->dirty = 1;
-    return 1;
 }
 
 FMU_HOT int fmu_set_plain_inputs(fmu_instance *c, const unsigned int vr[], size_t nvr, const double x[]) {
@@ -511,18 +420,9 @@ FMU_HOT int fmu_set_plain_inputs(fmu_instance *c, const unsigned int vr[], size_
     return 1;
 }
 
-/* What fmu_api_set_real does when its inline path does not apply. */
-FMU_GENERAL int fmu_set_real_general(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr,
-                                const double value[]) {
+int fmu_api_set_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, const double value[]) {
     if (!fmu_enter(c, M_SET_REAL, fn, -1)) return FMU_ERROR;
     return fmu_set(c, fn, FMU_REAL, vr, nvr, value, EL_DOUBLE);
-}
-
-int fmu_api_set_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, const double value[]) {
-    if (c != NULL && fmu_enter_allowed(c, M_SET_REAL, -1) && c->state != ST_CONT_MODE && nvr > 0 && vr != NULL &&
-        value != NULL && fmu_set_plain_run(c, vr, nvr, value))
-        return FMU_OK;
-    return fmu_set_real_general(c, fn, vr, nvr, value);
 }
 
 int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
@@ -824,35 +724,30 @@ fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc
     c->vars = fmu_alloc(c, d->vars_size);
     c->vars_backup = fmu_alloc(c, d->vars_size);
     c->mdata = fmu_alloc(c, M->model_size > 0 ? M->model_size : 1);
-    c->slot = (uint32_t *)fmu_alloc(c, (d->n_vars > 0 ? d->n_vars : 1) * sizeof(uint32_t));
+    /* a table of max vr + 1 entries, if that is not much more than the variables */
+    c->n_slot = d->n_vars > 0 && d->vars[d->n_vars - 1].vr < 4 * d->n_vars + 64 ? d->vars[d->n_vars - 1].vr + 1u : 0u;
+    c->slot = (uint32_t *)fmu_alloc(c, (c->n_slot > 0 ? c->n_slot : 1) * sizeof(uint32_t));
     if (c->name == NULL || c->vars == NULL || c->vars_backup == NULL || c->mdata == NULL || c->slot == NULL) {
         fmu_free_instance(c);
         return NULL;
     }
-    /* the direct value-reference table: rows of a gap-free numbering from vars[0].vr */
-    c->slot_base = d->n_vars > 0 ? d->vars[0].vr : 0u;
-    c->n_slot = d->n_vars;
+    /* the direct value-reference table, indexed by vr (our vrs are 1..N; a sparse numbering gets
+     * none), and the runs of consecutive vrs with the same flags and adjacent values */
+    for (size_t k = 0; k < c->n_slot; k++) c->slot[k] = FMU_SLOT_NONE;
     for (size_t i = 0; i < d->n_vars; i++) {
         const fmu_var_info *v = &d->vars[i];
         const int plain = v->type == FMU_REAL && v->causality == FMU_CAUS_INPUT &&
                           v->variability != FMU_VAR_CONSTANT && !v->has_min && !v->has_max;
-        c->slot[i] = FMU_SLOT_NONE;
-        if (v->vr == c->slot_base + i && v->type <= FMU_BOOLEAN && v->offset <= FMU_SLOT_OFFSET_MAX)
-            c->slot[i] = (uint32_t)v->offset << FMU_SLOT_SHIFT | v->type | (plain ? FMU_SLOT_PLAIN_INPUT : 0u);
+        if (v->vr < c->n_slot && v->type <= FMU_BOOLEAN && v->offset <= FMU_SLOT_OFFSET_MAX)
+            c->slot[v->vr] = (uint32_t)v->offset << FMU_SLOT_OFFSET_SHIFT | 1u << 3 | v->type |
+                             (plain ? FMU_SLOT_PLAIN_INPUT : 0u);
     }
-    /* runs of plain inputs, from the last one back */
-    for (size_t i = d->n_vars; i-- > 0;) {
-        const uint32_t e = c->slot[i];
-        uint32_t run = 0;
-        if (e != FMU_SLOT_NONE && (e & FMU_SLOT_PLAIN_INPUT)) {
-            run = 1;
-            if (i + 1 < d->n_vars && c->slot[i + 1] != FMU_SLOT_NONE && (c->slot[i + 1] & FMU_SLOT_PLAIN_INPUT) &&
-                d->vars[i + 1].offset == d->vars[i].offset + sizeof(double)) {
-                const uint32_t next = c->slot[i + 1] >> FMU_SLOT_RUN_SHIFT;
-                run = next < 255u ? next + 1 : 255u;
-            }
-            c->slot[i] = e | run << FMU_SLOT_RUN_SHIFT;
-        }
+    for (size_t k = c->n_slot; k-- > 1;) {
+        const uint32_t e = c->slot[k - 1], next = c->slot[k];
+        const size_t size = (e & FMU_SLOT_TYPE) == FMU_REAL ? sizeof(double) : sizeof(int);
+        if (e != FMU_SLOT_NONE && next != FMU_SLOT_NONE && (e & 7u) == (next & 7u) &&
+            (next >> FMU_SLOT_OFFSET_SHIFT) == (e >> FMU_SLOT_OFFSET_SHIFT) + size && FMU_SLOT_RUN(next) < 255u)
+            c->slot[k - 1] = (e & ~(0xffu << 3)) | (FMU_SLOT_RUN(next) + 1u) << 3;
     }
     /* the Real outputs as runs of adjacent doubles, for the summed finiteness check */
     c->n_out_runs = 0;
@@ -913,53 +808,11 @@ int fmu_exit_init(fmu_instance *c, const char *fn) {
     return 0;
 }
 
-static inline int fmu_do_step_common(fmu_instance *c, const char *fn, double tc, double h) {
-    char msg[FMU_MSG_LEN]; /* the model's reason: a string, so one NUL initialises it (not 512 zeros) */
-    double tol;
-    msg[0] = '\0';
-    if (!isfinite(tc) || !isfinite(h) || h <= 0.0) {
-        LOG_ERR(c, "%s: need a finite currentCommunicationPoint and communicationStepSize > 0, got t = %g, h = %g", fn,
-                tc, h);
-        return -1;
-    }
-    /* fmax(fmax(|tc|, |time|), h) for these finite, non-negative numbers, without two libm calls */
-    tol = fabs(tc);
-    if (fabs(c->time) > tol) tol = fabs(c->time);
-    if (h > tol) tol = h;
-    tol *= COMM_POINT_RTOL;
-    if (fabs(tc - c->time) > tol) {
-        LOG_ERR(c, "%s: currentCommunicationPoint = %.17g does not match the FMU time %.17g "
-                   "(relative tolerance %g): a skipped or repeated step?",
-                fn, tc, c->time, COMM_POINT_RTOL);
-        return -1;
-    }
-    if (c->stop_defined && tc + h > c->stop_time + COMM_POINT_RTOL * (fabs(c->stop_time) > h ? fabs(c->stop_time) : h)) {
-        LOG_ERR(c, "%s: step to t = %.17g goes beyond the stopTime %.17g of %s", fn, tc + h, c->stop_time,
-                c->generation == 3 ? "fmi3EnterInitializationMode" : "fmi2SetupExperiment");
-        return -1;
-    }
-    if (c->dirty) c->model->inputs(c->mdata, c->vars);
-    if (c->model->do_step(c, c->mdata, tc, h, msg, sizeof msg) != 0) {
-        LOG_ERR(c, "%s: step from t = %.17g with h = %g failed: %s", fn, tc, h, msg);
-        c->state = ST_ERROR;
-        return -1;
-    }
-    c->time = tc + h;
-    c->model->outputs(c->mdata, c->vars, c->time);
-    c->dirty = 0;
-    /* fmu_outputs_finite's sum, inline: its call only when the sum is not finite */
-    if (!(c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c))) && !fmu_outputs_finite(c, fn)) {
-        c->state = ST_ERROR;
-        return -1;
-    }
-    return 0;
-}
-
 int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h) { return fmu_do_step_common(c, fn, tc, h); }
 
 int fmu_api_do_step(fmu_instance *c, const char *fn, double tc, double h) {
     if (!fmu_enter(c, ST_STEP_COMPLETE, fn, FMU_IF_CS)) return FMU_ERROR;
-    return fmu_do_step_common(c, fn, tc, h) == 0 ? FMU_OK : FMU_ERROR;
+    return fmu_do_step(c, fn, tc, h) == 0 ? FMU_OK : FMU_ERROR;
 }
 
 /* ---------------------------------------------------------------------------------------------- */

@@ -12,7 +12,9 @@
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
 
+#include <math.h>
 #include <stdarg.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -89,20 +91,20 @@ struct fmu_instance {
     size_t n_out_runs;
     size_t out_run[FMU_OUT_RUNS][2];
     /* Direct value-reference table of the getters' and setters' common case, built at
-     * instantiation: slot[vr - slot_base] (vr - slot_base < n_slot) is FMU_SLOT_NONE or
-     *   run << 24 | byte offset in vars << 3 | FMU_SLOT_PLAIN_INPUT | fmu_type,
-     * run = how many plain inputs from this one on have consecutive vrs and adjacent doubles
-     * (0 if this is none, at most 255; a setter's run of them is checked and copied at once). */
-    unsigned int slot_base;
+     * instantiation and indexed by the vr itself: slot[vr] (vr < n_slot) is FMU_SLOT_NONE or
+     *   byte offset in vars << FMU_SLOT_OFFSET_SHIFT | run << 3 | FMU_SLOT_PLAIN_INPUT | fmu_type,
+     * run = how many variables from this vr on have consecutive vrs, these same flags and
+     * adjacent values (at most 255; a setter's run of plain inputs is checked and copied at once).
+     * n_slot = 0 for a numbering too sparse for a table (then only the general path). */
     size_t n_slot;
     uint32_t *slot;
 };
 #define FMU_SLOT_NONE 0xffffffffu      /* type bits 3: no type matches */
 #define FMU_SLOT_TYPE 3u
 #define FMU_SLOT_PLAIN_INPUT 4u        /* a Real input without declared range: only finiteness to check */
-#define FMU_SLOT_SHIFT 3
-#define FMU_SLOT_OFFSET_MAX 0x1fffffu    /* offsets of 21 bits; a larger one gets FMU_SLOT_NONE */
-#define FMU_SLOT_RUN_SHIFT 24
+#define FMU_SLOT_RUN(e) ((e) >> 3 & 0xffu)
+#define FMU_SLOT_OFFSET_SHIFT 11       /* offsets of 21 bits; a larger one gets FMU_SLOT_NONE */
+#define FMU_SLOT_OFFSET_MAX 0x1fffffu
 
 /* Logging */
 void fmu_vlog(const fmu_instance *c, int status, int category, const char *fmt, va_list ap);
@@ -168,10 +170,10 @@ int fmu_outputs_finite(fmu_instance *c, const char *fn);
 /* Co-Simulation step from tc (checked against the FMU time) by h; 0 or -1 logged. */
 int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h);
 
-/* The three calls of every co-simulation step, each whole in one call (entry check included; c
- * may be NULL) so that the exported function is a tail call: FMU_OK or FMU_ERROR (logged), as
- * fmu_enter with M_GET / M_SET_REAL / (ST_STEP_COMPLETE, Co-Simulation) followed by
- * fmu_get / fmu_set / fmu_do_step. */
+/* The general path of the three calls of every co-simulation step, the entry check included (c
+ * may be NULL): fmu_enter with M_GET / M_SET_REAL / (ST_STEP_COMPLETE, Co-Simulation), then
+ * fmu_get / fmu_set / fmu_do_step; FMU_OK or FMU_ERROR (logged).  The layers call them when the
+ * inline path below does not decide. */
 int fmu_api_get_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]);
 int fmu_api_set_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, const double value[]);
 int fmu_api_do_step(fmu_instance *c, const char *fn, double tc, double h);
@@ -195,5 +197,137 @@ int fmu_snap_get(fmu_instance *c, const char *fn, void **blk);
 int fmu_snap_set(fmu_instance *c, const char *fn, const void *blk);
 /* A state to be used, from `what` (e.g. "the state", "the bytes"): 1 if valid, 0 logged. */
 int fmu_snap_valid_arg(const fmu_instance *c, const char *fn, const char *what, const void *blk, size_t size);
+
+
+/* ---------------------------------------------------------------------------------------------- */
+/* The hot path                                                                                    */
+/* ---------------------------------------------------------------------------------------------- */
+
+/* The three calls of a co-simulation step (get Real outputs, set Real inputs, do a step) have
+ * their common case here, always inlined into the layers' exported functions, so that it runs
+ * without a further call; whatever it does not decide goes to the general functions of
+ * fmu_core.c (fmu_api_*), which do every check and say why they refuse.  The layer's functions
+ * carry the fmu_ prefix, which is how benchmarks/instructions.py tells the layer's cost from the
+ * model's. */
+#if defined(__GNUC__)
+#define FMU_HOT static inline __attribute__((always_inline))
+#else
+#define FMU_HOT static inline
+#endif
+
+/* Relative tolerance for currentCommunicationPoint against the FMU's own time: importers send
+ * 0.30000000000000004 for 0.3 (t += h), which is 1.9e-16 relative; 1e-9 leaves room for 10^6
+ * accumulated steps while still refusing a skipped or repeated step. */
+#define COMM_POINT_RTOL 1e-9
+
+/* The sum of the Real outputs (runs of adjacent doubles, fmu_new_instance): finite if every output
+ * is, so one test covers them all; an overflow of the sum (outputs near DBL_MAX) only sends the
+ * check to the element-wise scan, which decides.  Unrolled: this runs after every step. */
+FMU_HOT double fmu_outputs_sum(const fmu_instance *c) {
+    double acc = 0.0;
+    for (size_t r = 0; r < c->n_out_runs; r++) {
+        const double *p = (const double *)(const void *)((const char *)c->vars + c->out_run[r][0]);
+        const double *end = p + c->out_run[r][1];
+        for (; end - p >= 8; p += 8) acc += p[0] + p[1] + p[2] + p[3] + p[4] + p[5] + p[6] + p[7];
+        for (; p < end; p++) acc += *p;
+    }
+    return acc;
+}
+
+/* Outputs current (the state after a step): each vr looked up, checked and copied in one pass.
+ * 1 if done; 0 at the first vr the direct table does not hold with this type, value[] then partly
+ * written (FMI leaves it undefined after an error), and the general path refuses it by name. */
+FMU_HOT int fmu_get_current(const fmu_instance *c, int type, const unsigned int vr[], size_t nvr, void *value,
+                            fmu_elem el) {
+    const uint32_t *slot = c->slot;
+    const size_t n = c->n_slot;
+    const char *vars = (const char *)c->vars;
+    for (size_t i = 0; i < nvr; i++) {
+        uint32_t e;
+        if (vr[i] >= n) return 0;
+        e = slot[vr[i]];
+        if ((e & FMU_SLOT_TYPE) != (uint32_t)type) return 0;
+        e >>= FMU_SLOT_OFFSET_SHIFT;
+        if (el == EL_DOUBLE) ((double *)value)[i] = *(const double *)(const void *)(vars + e);
+        else if (el == EL_INT) ((int *)value)[i] = *(const int *)(const void *)(vars + e);
+        else ((bool *)value)[i] = *(const int *)(const void *)(vars + e) != 0;
+    }
+    return 1;
+}
+
+/* fmu_refresh does nothing unless outputs are stale or the model is still to be built. */
+FMU_HOT int fmu_outputs_stale(const fmu_instance *c) {
+    return c->dirty || (c->state == ST_INIT_MODE && !c->initialized);
+}
+
+/* The common case of a setter, a step's inputs: Real inputs without a declared range (settable in
+ * every state but ContinuousTimeMode, where the caller does not come here).  Of fmu_set_values'
+ * checks only finiteness applies to them, and x * 0.0 is 0 for a finite x and NaN otherwise, so
+ * one test of the sum covers all values.  1 if set; 0 if not (another variable, a non-finite
+ * value): then nothing changed and the general path refuses or sets them, by name.  A run of
+ * consecutive vrs onto adjacent doubles (the slot's run) is checked and copied as one block. */
+FMU_HOT int fmu_set_plain_run(fmu_instance *c, const unsigned int vr[], size_t nvr, const double x[]) {
+    const unsigned int v0 = vr[0];
+    double acc = 0.0;
+    double *dst;
+    uint32_t e;
+    size_t i;
+    if (v0 >= c->n_slot) return 0;
+    e = c->slot[v0];
+    if ((e & (FMU_SLOT_TYPE | FMU_SLOT_PLAIN_INPUT)) != (FMU_REAL | FMU_SLOT_PLAIN_INPUT) || FMU_SLOT_RUN(e) < nvr)
+        return 0;
+    for (i = 0; i < nvr; i++) {
+        if (vr[i] != v0 + i) return 0;
+        acc += x[i] * 0.0;
+    }
+    if (acc != 0.0) return 0;
+    dst = (double *)(void *)((char *)c->vars + (e >> FMU_SLOT_OFFSET_SHIFT));
+    for (i = 0; i < nvr; i++) dst[i] = x[i];
+    c->dirty = 1;
+    return 1;
+}
+
+/* fmu_do_step, inline: 0, or -1 logged. */
+FMU_HOT int fmu_do_step_common(fmu_instance *c, const char *fn, double tc, double h) {
+    char msg[FMU_MSG_LEN]; /* the model's reason: a string, so one NUL initialises it (not 512 zeros) */
+    double tol;
+    msg[0] = '\0';
+    if (!isfinite(tc) || !isfinite(h) || h <= 0.0) {
+        LOG_ERR(c, "%s: need a finite currentCommunicationPoint and communicationStepSize > 0, got t = %g, h = %g", fn,
+                tc, h);
+        return -1;
+    }
+    /* fmax(fmax(|tc|, |time|), h) for these finite, non-negative numbers, without two libm calls */
+    tol = fabs(tc);
+    if (fabs(c->time) > tol) tol = fabs(c->time);
+    if (h > tol) tol = h;
+    tol *= COMM_POINT_RTOL;
+    if (fabs(tc - c->time) > tol) {
+        LOG_ERR(c, "%s: currentCommunicationPoint = %.17g does not match the FMU time %.17g "
+                   "(relative tolerance %g): a skipped or repeated step?",
+                fn, tc, c->time, COMM_POINT_RTOL);
+        return -1;
+    }
+    if (c->stop_defined && tc + h > c->stop_time + COMM_POINT_RTOL * (fabs(c->stop_time) > h ? fabs(c->stop_time) : h)) {
+        LOG_ERR(c, "%s: step to t = %.17g goes beyond the stopTime %.17g of %s", fn, tc + h, c->stop_time,
+                c->generation == 3 ? "fmi3EnterInitializationMode" : "fmi2SetupExperiment");
+        return -1;
+    }
+    if (c->dirty) c->model->inputs(c->mdata, c->vars);
+    if (c->model->do_step(c, c->mdata, tc, h, msg, sizeof msg) != 0) {
+        LOG_ERR(c, "%s: step from t = %.17g with h = %g failed: %s", fn, tc, h, msg);
+        c->state = ST_ERROR;
+        return -1;
+    }
+    c->time = tc + h;
+    c->model->outputs(c->mdata, c->vars, c->time);
+    c->dirty = 0;
+    /* fmu_outputs_finite's sum, inline: its call only when the sum is not finite */
+    if (!(c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c))) && !fmu_outputs_finite(c, fn)) {
+        c->state = ST_ERROR;
+        return -1;
+    }
+    return 0;
+}
 
 #endif

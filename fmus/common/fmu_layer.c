@@ -202,8 +202,12 @@ fmi2Status fmi2Reset(fmi2Component comp) {
 /* ---------------------------------------------------------------------------------------------- */
 
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    /* hot: the entry check is in fmu_api_get_real, the same as ENTER's */
-    return (fmi2Status)fmu_api_get_real(as_instance(comp), "fmi2GetReal", vr, nvr, value);
+    /* hot: the common case inline (fmu_core.h), anything else ENTER and fmu_get in fmu_api_get_real */
+    fmu_instance *c = as_instance(comp);
+    if (c != NULL && fmu_enter_allowed(c, M_GET, -1) && vr != NULL && value != NULL && !fmu_outputs_stale(c) &&
+        fmu_get_current(c, FMU_REAL, vr, nvr, value, EL_DOUBLE))
+        return fmi2OK;
+    return (fmi2Status)fmu_api_get_real(c, "fmi2GetReal", vr, nvr, value);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -227,8 +231,13 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
 }
 
 fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    /* hot: the entry check is in fmu_api_set_real, the same as ENTER's */
-    return (fmi2Status)fmu_api_set_real(as_instance(comp), "fmi2SetReal", vr, nvr, value);
+    /* hot: the common case inline (fmu_core.h), anything else ENTER and fmu_set in fmu_api_set_real */
+    fmu_instance *c = as_instance(comp);
+    /* (not in ContinuousTimeMode, where only continuous inputs may be set: the general path) */
+    if (c != NULL && fmu_enter_allowed(c, M_SET_REAL & ~ST_CONT_MODE, -1) && nvr > 0 && vr != NULL &&
+        value != NULL && fmu_set_plain_run(c, vr, nvr, value))
+        return fmi2OK;
+    return (fmi2Status)fmu_api_set_real(c, "fmi2SetReal", vr, nvr, value);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -347,9 +356,12 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    /* hot: the entry check is in fmu_api_do_step, the same as ENTER_CS's */
-    return (fmi2Status)fmu_api_do_step(as_instance(comp), "fmi2DoStep", currentCommunicationPoint,
-                                       communicationStepSize);
+    /* hot: the step inline (fmu_core.h) once the entry check passes, else ENTER_CS in fmu_api_do_step */
+    fmu_instance *c = as_instance(comp);
+    if (c == NULL || !fmu_enter_allowed(c, ST_STEP_COMPLETE, FMU_IF_CS))
+        return (fmi2Status)fmu_api_do_step(c, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
+    return fmu_do_step_common(c, "fmi2DoStep", currentCommunicationPoint, communicationStepSize) == 0 ? fmi2OK
+                                                                                                      : fmi2Error;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component comp) {
