@@ -49,6 +49,8 @@ TESTS: dict[str, list[str]] = {
     "controller_c/": ["tests/test_controller_core.py::test_controller_core_c_unit_tests[gcc]"],
     "plant_c/": ["tests/test_plant_core.py::test_plant_core_c_unit_tests[gcc]"],
     "fmus/common/": ["tests/test_fmi_conformance.py", "tests/test_fmi_misuse.py", "tests/test_fmi_state.py",
+                     # the fast paths' fallbacks: non-finite values amid runs, outputs, wrong types
+                     "tests/test_fmi_fastpath.py",
                      # builds a model of its own from the (mutated) fmus/common: tunable parameters
                      "tests/test_fmi_build.py::test_a_new_model_is_built_from_its_spec_and_glue"],
     "cosim/master.py": ["tests/test_cosim_master.py", "tests/test_cosim_engines.py", "tests/test_cosim_mission.py"],
