@@ -762,6 +762,10 @@ fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc
             c->out_run[c->n_out_runs - 1][1] = 1;
         }
     }
+    if (c->n_out_runs > 0 && c->n_out_runs <= FMU_OUT_RUNS) {
+        c->out_p = (const double *)(const void *)((const char *)c->vars + c->out_run[0][0]);
+        c->out_n = c->out_run[0][1];
+    }
     fmu_reset_instance(c);
     return c;
 }

@@ -12,11 +12,15 @@
 #ifndef FMU_CORE_H
 #define FMU_CORE_H
 
+#include <float.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
+#if defined(__SSE2__)
+#include <emmintrin.h> /* the outputs' sum two at a time (x86-64 always has SSE2) */
+#endif
 
 #include "fmu_layer.h"
 
@@ -90,6 +94,8 @@ struct fmu_instance {
      * variable table at instantiation; n_out_runs > FMU_OUT_RUNS: too many, scan them one by one. */
     size_t n_out_runs;
     size_t out_run[FMU_OUT_RUNS][2];
+    const double *out_p; /* the first run: vars + out_run[0][0], out_run[0][1] (NULL, 0: no output) */
+    size_t out_n;
     /* Direct value-reference table of the getters' and setters' common case, built at
      * instantiation and indexed by the vr itself: slot[vr] (vr < n_slot) is FMU_SLOT_NONE or
      *   byte offset in vars << FMU_SLOT_OFFSET_SHIFT | run << 3 | FMU_SLOT_PLAIN_INPUT | fmu_type,
@@ -223,14 +229,32 @@ int fmu_snap_valid_arg(const fmu_instance *c, const char *fn, const char *what, 
 /* The sum of the Real outputs (runs of adjacent doubles, fmu_new_instance): finite if every output
  * is, so one test covers them all; an overflow of the sum (outputs near DBL_MAX) only sends the
  * check to the element-wise scan, which decides.  Unrolled: this runs after every step. */
-FMU_HOT double fmu_outputs_sum(const fmu_instance *c) {
+FMU_HOT double fmu_outputs_sum_run(const double *p, size_t n) {
     double acc = 0.0;
-    for (size_t r = 0; r < c->n_out_runs; r++) {
-        const double *p = (const double *)(const void *)((const char *)c->vars + c->out_run[r][0]);
-        const double *end = p + c->out_run[r][1];
-        for (; end - p >= 8; p += 8) acc += p[0] + p[1] + p[2] + p[3] + p[4] + p[5] + p[6] + p[7];
-        for (; p < end; p++) acc += *p;
+#if defined(__SSE2__)
+    if (((uintptr_t)(const void *)p & 15u) == 0) { /* two at a time (calloc's block: outputs first) */
+        __m128d s2 = _mm_setzero_pd();
+        for (size_t k = n >> 3; k > 0; k--, p += 8)
+            s2 = _mm_add_pd(_mm_add_pd(_mm_add_pd(_mm_add_pd(s2, _mm_load_pd(p)), _mm_load_pd(p + 2)),
+                                       _mm_load_pd(p + 4)),
+                            _mm_load_pd(p + 6));
+        if (n & 4) s2 = _mm_add_pd(_mm_add_pd(s2, _mm_load_pd(p)), _mm_load_pd(p + 2)), p += 4;
+        if (n & 2) s2 = _mm_add_pd(s2, _mm_load_pd(p)), p += 2;
+        acc = _mm_cvtsd_f64(s2) + _mm_cvtsd_f64(_mm_unpackhi_pd(s2, s2));
+        n &= 1;
     }
+#endif
+    for (; n >= 4; n -= 4, p += 4) acc += p[0] + p[1] + p[2] + p[3];
+    for (; n > 0; n--, p++) acc += *p;
+    return acc;
+}
+
+FMU_HOT double fmu_outputs_sum(const fmu_instance *c) {
+    /* the first run through its pointer (ours have one run: the generator puts the outputs first) */
+    double acc = fmu_outputs_sum_run(c->out_p, c->out_n);
+    for (size_t r = 1; r < c->n_out_runs; r++)
+        acc += fmu_outputs_sum_run((const double *)(const void *)((const char *)c->vars + c->out_run[r][0]),
+                                   c->out_run[r][1]);
     return acc;
 }
 
@@ -290,17 +314,17 @@ FMU_HOT int fmu_set_plain_run(fmu_instance *c, const unsigned int vr[], size_t n
 /* fmu_do_step, inline: 0, or -1 logged. */
 FMU_HOT int fmu_do_step_common(fmu_instance *c, const char *fn, double tc, double h) {
     char msg[FMU_MSG_LEN]; /* the model's reason: a string, so one NUL initialises it (not 512 zeros) */
-    double tol;
+    /* tol = max(|tc|, |time|, h) * COMM_POINT_RTOL; with h > 0 and that max finite, tc and h are
+     * finite (and NaN fails both comparisons): the three finiteness tests in two */
+    double tol = fabs(tc);
     msg[0] = '\0';
-    if (!isfinite(tc) || !isfinite(h) || h <= 0.0) {
+    if (fabs(c->time) > tol) tol = fabs(c->time);
+    if (h > tol) tol = h;
+    if (!(h > 0.0 && tol <= DBL_MAX)) {
         LOG_ERR(c, "%s: need a finite currentCommunicationPoint and communicationStepSize > 0, got t = %g, h = %g", fn,
                 tc, h);
         return -1;
     }
-    /* fmax(fmax(|tc|, |time|), h) for these finite, non-negative numbers, without two libm calls */
-    tol = fabs(tc);
-    if (fabs(c->time) > tol) tol = fabs(c->time);
-    if (h > tol) tol = h;
     tol *= COMM_POINT_RTOL;
     if (fabs(tc - c->time) > tol) {
         LOG_ERR(c, "%s: currentCommunicationPoint = %.17g does not match the FMU time %.17g "
