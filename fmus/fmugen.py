@@ -403,7 +403,7 @@ def c_vars_c(spec: ModelSpec) -> str:
         "#include <stddef.h>",
         "#include <string.h>",
         f'#include "{mid}_vars.h"', "",
-        f"/* sorted by value reference (the layer binary-searches it) */",
+        f"/* sorted by value reference (the layer indexes it by vr; binary search for any other numbering) */",
         f"static const fmu_var_info {mid}_var_table[{up}_N_VARS] = {{",
         *rows,
         "};", "",
