@@ -9,7 +9,8 @@ touched).  The "new" pair is --plant/--controller (default: build/ of this check
 paths are taken from the working directory, so the command works from anywhere).  Each case is
 one rov-cosim run (cosim.run.simulate: fmpy, the master's default loop, every output of both FMUs
 recorded at every communication step) with each pair: the paper scenario (noise-free) at its
-default step and at 1 ms, and noisy cases -- sensor noise 2 cm / 0.1 deg and 5 cm / 0.5 deg,
+default step and at 1 ms, six runs of the shipped campaign (through cosim.campaign, its recording),
+and noisy cases -- sensor noise 2 cm / 0.1 deg and 5 cm / 0.5 deg,
 station keeping and waypoint missions, current steps and ramps, stuck / dead / incipient faults on
 every thruster, steps of 1, 10 and 25 ms.
 
@@ -69,7 +70,8 @@ hold = 5.0
 class Case:
     name: str
     what: str
-    toml: str | None     # None: the shipped paper scenario
+    toml: str | None     # None: the shipped paper scenario (or a campaign run, below)
+    campaign_run: int | None = None   # a run of the shipped campaign, through its own machinery
 
 
 def _case(name: str, step: float, sigma: tuple[float, float], fault: str, *, mission: bool = False,
@@ -145,6 +147,14 @@ CASES: list[Case] = [
           current=_current((40.0, -0.1, -0.2, 5.0)), what="T4 dead at 50 s, current ramp at 40 s"),
     _case("n14", 0.025, HIGH, _fault(2, "dead", 15.0), current=_current((60.0, 0.0, -0.2, 0.0)), seed=8,
           what="T2 dead at 15 s, current step at 60 s"),
+] + [
+    # Runs of the shipped campaign (cosim/data/campaign.toml: faults at 70-100 s, parameter
+    # perturbations, currents; 150 s at 10 ms) whose detection comes one or two steps after an
+    # abrupt fault: there the controller's response is so steep that a last-ulp difference of the
+    # plant's state moves the trajectory after the fault or the detection by a step (issue 10).
+    Case(f"camp-{i}", f"shipped campaign run {i} ({what})", None, campaign_run=i)
+    for i, what in ((2, "T3 stuck at 78.59 s"), (59, "T2 dead at 94.42 s"), (79, "T4 dead at 82.78 s"),
+                    (143, "T4 stuck at 96.39 s"), (167, "T3 dead at 93.00 s"), (0, "fault-free"))
 ]
 
 
@@ -153,6 +163,12 @@ def scenario_of(case: Case) -> Scenario:
 
 
 def run(case: Case, plant: Path, controller: Path) -> RunResult:
+    if case.campaign_run is not None:
+        from cosim.campaign import SHIPPED_CAMPAIGN, load_campaign
+        from cosim.campaign.case import RunTask
+        from cosim.campaign.case import simulate as campaign_simulate
+        return campaign_simulate(RunTask(load_campaign(SHIPPED_CAMPAIGN), case.campaign_run, str(plant),
+                                         str(controller)))[1]
     return simulate(scenario_of(case), plant, controller)
 
 
