@@ -29,7 +29,7 @@
 /* Quantities of eq. (1)-(2) that do not change during a step. */
 typedef struct {
     double Vc_abs;         /* |Vc| */
-    double cos_hc, sin_hc; /* cos, sin of phi_c / 2, phi_c = atan2(Vcy, Vcx): direction of the current */
+    double phi_c;          /* phi_c = atan2(Vcy, Vcx): direction of the current */
     double cos_a, sin_a;
     double f5x, f5y;       /* p5 Vcx |Vc|, p5 Vcy |Vc|: the current's force, as eq. (1) groups it */
     double k8;             /* p8 |Vc|^2: the factor of the current's yaw moment */
@@ -43,14 +43,16 @@ static void current_of(double Vcx, double Vcy, rov_current *cur)
     cur->key[1] = Vcy;
     cur->ok = 1.0;
     cur->Vc_abs = hypot(Vcx, Vcy);
-    cur->cos_hc = cos(0.5 * phi_c);
-    cur->sin_hc = sin(0.5 * phi_c);
+    cur->phi_c = phi_c;
 }
 
 static int same_bits(double a, double b)
 {
     /* bits, not ==: -0.0 == 0.0, but atan2 tells them apart (phi_c = pi or 0 for Vcy = 0) */
-    return memcmp(&a, &b, sizeof a) == 0;
+    uint64_t ua, ub;
+    memcpy(&ua, &a, sizeof ua);
+    memcpy(&ub, &b, sizeof ub);
+    return ua == ub;
 }
 
 static int current_fresh(const rov_plant *m)
@@ -63,8 +65,7 @@ static int current_fresh(const rov_plant *m)
 static void consts_from(const rov_plant_params *par, const rov_current *cur, rov_consts *c)
 {
     c->Vc_abs = cur->Vc_abs;
-    c->cos_hc = cur->cos_hc;
-    c->sin_hc = cur->sin_hc;
+    c->phi_c = cur->phi_c;
     c->cos_a = cos(ROV_ALPHA);
     c->sin_a = sin(ROV_ALPHA);
     c->f5x = par->p5 * par->Vcx * cur->Vc_abs;
@@ -319,9 +320,10 @@ static void take_sample(rov_plant *m, double k)
 void rov_plant_measured(const rov_plant *m, double meas[ROV_SENSOR_NCH])
 {
     const rov_sensor_params *s = &m->par.sensor;
+    const int on = rov_sensor_on(s); /* once, not per channel: this runs after every step */
     int c;
     for (c = 0; c < ROV_SENSOR_NCH; ++c) {
-        if (rov_sensor_on(s))
+        if (on)
             meas[c] = m->meas[c];
         else
             /* bias 0 hands out z itself: z + 0.0 would turn a -0.0 into +0.0 */
@@ -404,77 +406,35 @@ void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLAN
     thrust_at(par, m->T_cmd, faulted, T_pre, t, T_act);
 }
 
-/* S cos a, B sin a and C d_a of eq. (2) for held actual thrusts: what the thrusters contribute to
- * eq. (1) apart from the rotation by phi, formed once per thrust change rather than per
- * evaluation (S cos a is the former (cos phi S) cos a regrouped: not bit-identical). */
+/* S, B and C d_a of eq. (2) for held actual thrusts, formed once per thrust change rather than
+ * per evaluation (the same sums, so the same doubles). */
 typedef struct {
-    double Sa, Bs, Mz;
+    double S, B, Mz;
 } rov_drive;
 
-static void drive_of(const rov_plant_params *par, const rov_consts *c, const double T_act[ROV_PLANT_NT],
-                     rov_drive *d)
+static void drive_of(const rov_plant_params *par, const double T_act[ROV_PLANT_NT], rov_drive *d)
 {
     /* eq. (2): S drives along the body diagonal, B across it, C turns */
-    const double S = T_act[0] + T_act[1] + T_act[2] + T_act[3];
-    const double B = -T_act[0] - T_act[1] + T_act[2] + T_act[3];
     const double C = -T_act[0] + T_act[1] - T_act[2] + T_act[3];
-    d->Sa = S * c->cos_a;
-    d->Bs = B * c->sin_a;
+    d->S = T_act[0] + T_act[1] + T_act[2] + T_act[3];
+    d->B = -T_act[0] - T_act[1] + T_act[2] + T_act[3];
     d->Mz = C * par->d_a;
 }
 
-/* sin and cos of phi / 2, the only trigonometry of eq. (1)-(2) (see derivatives_c), as a pure
- * function of phi: from libm's values at the nearest point phi_a = k / 16 of a grid by the
- * addition theorem, with d = (phi - phi_a) / 2, |d| <= 1/64 + ulp: sin d and cos d by their Taylor
- * series to d^7 and d^8, whose remainders (d^8 / 9! and d^10 / 10! relative) are below 2^-60 for
- * |d| <= 2^-5.  The result is within a few ulp of libm's sin(phi / 2), cos(phi / 2), and a
- * function of phi alone (not of the evaluations before), so a result does not depend on how the
- * importer's steps cut the RK4 grid.  The grid point's libm values are kept in a rov_half, so an
- * RK4 stage costs libm calls only when phi crosses into another cell of the grid (3.6 degrees). */
-#define ROV_HALF_GRID 16.0
-/* beyond this |phi| (or NaN) libm directly: (long long)(phi * 16) must not overflow */
-#define ROV_HALF_PHI_MAX 1e9
-
-typedef struct {
-    double k, s, c; /* grid index k (NaN: none yet), sin and cos of (k / 16) / 2 */
-} rov_half;
-
-#define ROV_HALF_NONE {NAN, 0.0, 0.0}
-
-static inline void half_angle(rov_half *a, double phi, double *s, double *c)
+/* Every result of the plant is bit for bit what it was before issue 10's work: the constants
+ * hoisted out of it (|Vc|, phi_c, the current's force and moment factors, the thrust sums) are the
+ * same expressions evaluated in the same order.  Not done, though cheaper: cos phi, sin phi and
+ * sin((phi - phi_c) / 2) from one sin/cos of phi / 2 (half-angle identities, within a few ulp):
+ * the controller answers a last-ulp difference of the state at the step of a detection right
+ * after an abrupt fault with tens of newtons, and in some runs with a detection a step later
+ * (shipped campaign runs 2, 59, 79, 143, 167; benchmarks/compare_builds.py has them as cases). */
+static void derivatives_c(const rov_plant_params *par, const rov_consts *c, const rov_drive *d,
+                                 const double z[ROV_PLANT_NZ], double dz[ROV_PLANT_NZ])
 {
-    double k, d, d2, sd, cd;
-    if (!(fabs(phi) <= ROV_HALF_PHI_MAX)) {
-        *s = sin(0.5 * phi);
-        *c = cos(0.5 * phi);
-        return;
-    }
-    k = (double)(long long)(phi * ROV_HALF_GRID + (phi >= 0.0 ? 0.5 : -0.5));
-    if (k != a->k) {
-        a->k = k;
-        a->s = sin(0.5 * (k / ROV_HALF_GRID));
-        a->c = cos(0.5 * (k / ROV_HALF_GRID));
-    }
-    d = 0.5 * (phi - k / ROV_HALF_GRID);
-    d2 = d * d;
-    sd = d + d * d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0)));
-    cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0))));
-    *s = a->s * cd + a->c * sd;
-    *c = a->c * cd - a->s * sd;
-}
-
-static inline void derivatives_c(const rov_plant_params *par, const rov_consts *c, const rov_drive *d,
-                          const double z[ROV_PLANT_NZ], double sh, double ch, double dz[ROV_PLANT_NZ])
-{
-    /* From sh = sin(phi / 2), ch = cos(phi / 2): cos phi = (ch - sh)(ch + sh) and sin phi =
-     * 2 sh ch (double angle), and sin((phi - phi_c) / 2) = sh cos(phi_c / 2) - ch sin(phi_c / 2)
-     * with the current's constants: one sincos where there were three libm calls (cos phi,
-     * sin phi, sin((phi - phi_c) / 2)).  Each is within a few ulp of the libm value of its own
-     * argument (no 1 - cos form, whose cancellation near phi = 0 would lose digits). */
-    const double cphi = (ch - sh) * (ch + sh), sphi = 2.0 * sh * ch;
-    const double s_half = sh * c->cos_hc - ch * c->sin_hc;
-    const double Tx = cphi * d->Sa - sphi * d->Bs;
-    const double Ty = sphi * d->Sa + cphi * d->Bs;
+    const double phi = z[2];
+    const double cphi = cos(phi), sphi = sin(phi);
+    const double Tx = cphi * d->S * c->cos_a - sphi * d->B * c->sin_a;
+    const double Ty = sphi * d->S * c->cos_a + cphi * d->B * c->sin_a;
     /* eq. (1): V is the velocity relative to the water */
     const double Vx = z[3] - par->Vcx;
     const double Vy = z[4] - par->Vcy;
@@ -494,19 +454,16 @@ static inline void derivatives_c(const rov_plant_params *par, const rov_consts *
     /* p9: constant resistance moment M_c of the cable (the other cable term of eq. 1);
      * p8 |Vc|^2 sin((phi - phi_c)/2): yaw moment of the current (c->k8 = p8 |Vc|^2) */
     dz[5] = (d->Mz - par->p7 * z[5] * fabs(z[5])
-             - c->k8 * s_half - par->p9) / par->p6;
+             - c->k8 * sin(0.5 * (phi - c->phi_c)) - par->p9) / par->p6;
 }
 
-/* One evaluation on its own: the same numbers as an RK4 stage at z. */
+/* One evaluation on its own. */
 static void derivatives_once(const rov_plant_params *par, const rov_consts *c, const double z[ROV_PLANT_NZ],
                              const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ])
 {
     rov_drive d;
-    rov_half ha = ROV_HALF_NONE;
-    double sh, ch;
-    drive_of(par, c, T_act, &d);
-    half_angle(&ha, z[2], &sh, &ch);
-    derivatives_c(par, c, &d, z, sh, ch, dz);
+    drive_of(par, T_act, &d);
+    derivatives_c(par, c, &d, z, dz);
 }
 
 void rov_plant_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
@@ -543,11 +500,10 @@ static double n_substeps(double len, double h_max)
     return n < 1.0 ? 1.0 : n;
 }
 
-/* Classic RK4 over [t0, t0 + len] in equal sub-steps, thrust on one side of the fault time; ha
- * keeps half_angle's grid point from stage to stage. */
+/* Classic RK4 over [t0, t0 + len] in equal sub-steps, thrust on one side of the fault time. */
 static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
                         const double T_cmd[ROV_PLANT_NT], int faulted, double T_pre, double t0,
-                        double len, double z[ROV_PLANT_NZ], rov_half *ha)
+                        double len, double z[ROV_PLANT_NZ])
 {
     const double n = n_substeps(len, par->h_max);
     const double dt = len / n;
@@ -556,42 +512,38 @@ static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
     double T[ROV_PLANT_NT];
     double k1[ROV_PLANT_NZ], k2[ROV_PLANT_NZ], k3[ROV_PLANT_NZ], k4[ROV_PLANT_NZ];
     double zt[ROV_PLANT_NZ];
-    double k, sh, ch;
+    double k;
     rov_drive d;
     int i;
 
     /* Only eq. (12) makes the thrust depend on time within a segment. */
     thrust_at(par, T_cmd, faulted, T_pre, t0, T);
-    drive_of(par, c, T, &d);
+    drive_of(par, T, &d);
     for (k = 0.0; k < n; k += 1.0) {
         /* time from an integer counter: no drift over long segments */
         const double ts = t0 + k * dt;
         if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts, T);
-            drive_of(par, c, T, &d);
+            drive_of(par, T, &d);
         }
-        half_angle(ha, z[2], &sh, &ch);
-        derivatives_c(par, c, &d, z, sh, ch, k1);
+        derivatives_c(par, c, &d, z, k1);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + 0.5 * dt * k1[i];
         if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts + 0.5 * dt, T);
-            drive_of(par, c, T, &d);
+            drive_of(par, T, &d);
         }
-        half_angle(ha, zt[2], &sh, &ch);
-        derivatives_c(par, c, &d, zt, sh, ch, k2);
+        derivatives_c(par, c, &d, zt, k2);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + 0.5 * dt * k2[i];
-        half_angle(ha, zt[2], &sh, &ch);
-        derivatives_c(par, c, &d, zt, sh, ch, k3);
+        derivatives_c(par, c, &d, zt, k3);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + dt * k3[i];
         if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts + dt, T);
-            drive_of(par, c, T, &d);
+            drive_of(par, T, &d);
         }
-        half_angle(ha, zt[2], &sh, &ch);
-        derivatives_c(par, c, &d, zt, sh, ch, k4);
+        derivatives_c(par, c, &d, zt, k4);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -612,24 +564,24 @@ static double interval_substeps(const rov_plant_params *par, double t, double le
  * *T_pre and *latched carry the fault's latch from interval to interval. */
 static void integrate(const rov_plant_params *par, const rov_consts *c,
                       const double T_cmd[ROV_PLANT_NT], double t, double len, double z[ROV_PLANT_NZ],
-                      double *T_pre, int *latched, rov_half *ha)
+                      double *T_pre, int *latched)
 {
     const double t_end = t + len;
     const int has_fault = fault_configured(par);
     if (has_fault && t < par->fault_time && par->fault_time < t_end) {
         /* t_j strictly inside: integrate up to it with the healthy thrusters, latch T_j(t_j^-),
          * continue with the faulty one; the discontinuity lands on a grid point. */
-        rk4_segment(par, c, T_cmd, 0, *T_pre, t, par->fault_time - t, z, ha);
+        rk4_segment(par, c, T_cmd, 0, *T_pre, t, par->fault_time - t, z);
         *T_pre = saturate(T_cmd[par->fault_thruster - 1], par->T_max);
         *latched = 1;
-        rk4_segment(par, c, T_cmd, 1, *T_pre, par->fault_time, t_end - par->fault_time, z, ha);
+        rk4_segment(par, c, T_cmd, 1, *T_pre, par->fault_time, t_end - par->fault_time, z);
     } else {
         const int faulted = has_fault && t >= par->fault_time;
         if (faulted && !*latched) {
             *T_pre = saturate(T_cmd[par->fault_thruster - 1], par->T_max);
             *latched = 1;
         }
-        rk4_segment(par, c, T_cmd, faulted, *T_pre, t, len, z, ha);
+        rk4_segment(par, c, T_cmd, faulted, *T_pre, t, len, z);
         /* An interval ending exactly on t_j: the command held over it is T_j(t_j^-); the next
          * step's command, set by the master at t_j, is already on the faulty side. */
         if (has_fault && !*latched && t_end >= par->fault_time) {
@@ -714,7 +666,6 @@ int rov_plant_step(rov_plant *m, double h)
     int latched = m->fault_latched;
     double k_new = -1.0; /* the newest sample of this step, taken from z_k; -1 = none */
     rov_consts c;
-    rov_half ha = ROV_HALF_NONE;
     int i;
 
     if (!(h >= 0.0) || !isfinite(h))
@@ -729,7 +680,7 @@ int rov_plant_step(rov_plant *m, double h)
         z[i] = m->z[i];
 
     if (!rov_sensor_on(&par->sensor)) {
-        integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched, &ha);
+        integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched);
     } else {
         /* Every sample instant inside the step ends an interval, so z(t_k) is the state the
          * integration reaches there, not an interpolation; with a communication step that is a
@@ -740,16 +691,16 @@ int rov_plant_step(rov_plant *m, double h)
         samples_of_step(m, h, &sp);
         for (k = sp.first; k <= sp.last; k += 1.0) {
             const double tk = rov_sensor_time(m->t_start, par->sensor.period, k);
-            integrate(par, &c, m->T_cmd, a, tk - a, z, &T_pre, &latched, &ha);
+            integrate(par, &c, m->T_cmd, a, tk - a, z, &T_pre, &latched);
             a = tk;
         }
         if (sp.first <= sp.last) {
             for (i = 0; i < ROV_PLANT_NZ; ++i)
                 z_k[i] = z[i];
             k_new = sp.last;
-            integrate(par, &c, m->T_cmd, a, t_end - a, z, &T_pre, &latched, &ha);
+            integrate(par, &c, m->T_cmd, a, t_end - a, z, &T_pre, &latched);
         } else {
-            integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched, &ha);
+            integrate(par, &c, m->T_cmd, t, h, z, &T_pre, &latched);
         }
         if (sp.end_on && sp.k_end >= 0.0) {
             for (i = 0; i < ROV_PLANT_NZ; ++i)

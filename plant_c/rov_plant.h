@@ -56,7 +56,7 @@ typedef struct {
     double key[2];          /* Vcx, Vcy these constants belong to */
     double ok;              /* 1.0 once computed (a zeroed block is not a valid cache) */
     double Vc_abs;          /* |Vc| = hypot(Vcx, Vcy) */
-    double cos_hc, sin_hc;  /* cos(phi_c / 2), sin(phi_c / 2), phi_c = atan2(Vcy, Vcx) */
+    double phi_c;           /* atan2(Vcy, Vcx) */
 } rov_current;
 
 typedef struct {
@@ -65,9 +65,9 @@ typedef struct {
     double z[ROV_PLANT_NZ];
     double T_cmd[ROV_PLANT_NT]; /* commanded thrust, held over a step */
     double T_pre;               /* T_j(t_j^-) of eq. (12), latched when the fault time is crossed */
-    /* The current's constants of eq. (1) (|Vc|, phi_c and cos, sin of phi_c / 2) for the current
-     * cur.key, computed once when the current changes instead of every step (hypot, atan2 and a
-     * sincos cost more than a 1 ms step's RK4).  Used only while cur.ok = 1 and cur.key holds
+    /* The current's constants of eq. (1) (|Vc|, phi_c) for the current cur.key, computed once
+     * when the current changes instead of twice every step (hypot and atan2 cost a third of a
+     * 1 ms step).  Used only while cur.ok = 1 and cur.key holds
      * par.Vcx, par.Vcy bit for bit (rov_plant_update_current); a zeroed block is simply stale. */
     rov_current cur;
     /* sensor (used only when rov_sensor_on(&par.sensor)) */

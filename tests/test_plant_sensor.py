@@ -297,8 +297,8 @@ def _fnv1a(data: bytes, h: int = 14695981039346656037) -> int:
     ("Vc_abs", 0.5, "cached current constants do not belong to their current"),
 ])
 def test_a_tampered_sensor_state_is_refused(unzipped: Path, field: str, value: float, reason: str) -> None:
-    """The model block ends with cur (the current's cached constants: key[2], ok, Vc_abs, cos_hc,
-    sin_hc), t_start, sensor_k, meas[3], fault_latched and 4 bytes of padding (rov_plant in
+    """The model block ends with cur (the current's cached constants: key[2], ok, Vc_abs, phi_c),
+    t_start, sensor_k, meas[3], fault_latched and 4 bytes of padding (rov_plant in
     plant_c/rov_plant.h); with a correct checksum the plant's check_state still refuses an
     impossible sensor state or a cache that does not belong to its current."""
     inst = Instance(unzipped)
@@ -312,8 +312,8 @@ def test_a_tampered_sensor_state_is_refused(unzipped: Path, field: str, value: f
         vars_off, vars_size, model_off, model_size = struct.unpack_from("<QQQQ", b, 24)
         end = model_off + model_size
         assert struct.unpack_from("<d", b, end - 40)[0] == 2.0  # sensor_k: sample 2 held at 25 ms
-        assert struct.unpack_from("<d", b, end - 72)[0] == pytest.approx(math.hypot(0.1, 0.1))  # cur.Vc_abs
-        struct.pack_into("<d", b, {"sensor_k": end - 40, "meas0": end - 32, "Vc_abs": end - 72}[field], value)
+        assert struct.unpack_from("<d", b, end - 64)[0] == pytest.approx(math.hypot(0.1, 0.1))  # cur.Vc_abs
+        struct.pack_into("<d", b, {"sensor_k": end - 40, "meas0": end - 32, "Vc_abs": end - 64}[field], value)
         checksum = _fnv1a(bytes(b[model_off:end]), _fnv1a(bytes(b[vars_off:vars_off + vars_size])))
         struct.pack_into("<Q", b, 56, checksum)
         text = expect_error(inst.log, inst.fmu.deSerializeFMUstate, bytes(b), contains="impossible model state")

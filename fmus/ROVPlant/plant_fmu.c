@@ -68,8 +68,7 @@ static void plant_inputs(void *model, const void *vars) {
     m->T_cmd[2] = v->T3;
     m->T_cmd[3] = v->T4;
     m->par.Vcx = v->Vcx; /* tunable */
-    m->par.Vcy = v->Vcy;
-    rov_plant_update_current(m); /* |Vc|, phi_c recomputed only when the current changed */
+    m->par.Vcy = v->Vcy; /* |Vc| and phi_c follow at the next step (rov_plant_update_current) */
 }
 
 static void plant_outputs(const void *model, void *vars, double t) {

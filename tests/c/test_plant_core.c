@@ -1024,9 +1024,9 @@ static void test_sensor_model_exchange(void)
 }
 
 /* eq. (1)-(2) as written, with libm's cos(phi), sin(phi), sin((phi - phi_c) / 2) and |Vc|, phi_c
- * formed here: the reference the plant's one-sincos form (half angle from a grid point, cached
- * current) must stay within a few ulp of.  *scale is the sum of the magnitudes of each equation's
- * terms, what a rounding error is relative to. */
+ * formed here, in the order the plant evaluates them: the plant, with its constants hoisted and
+ * its current cached, must give these doubles bit for bit.  *scale is the sum of the magnitudes
+ * of each equation's terms (for the RK4 comparison below). */
 static void reference_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
                                   const double T[ROV_PLANT_NT], double dz[ROV_PLANT_NZ],
                                   double scale[ROV_PLANT_NZ])
@@ -1040,25 +1040,25 @@ static void reference_derivatives(const rov_plant_params *par, const double z[RO
     const double ac = fabs(cphi), as = fabs(sphi);
     const double dx = (par->p2 * ac + par->p3 * as) * Vx * V, dy = (par->p2 * as + par->p3 * ac) * Vy * V;
     const double m8 = par->p8 * Vc * Vc * sin(0.5 * (z[2] - phi_c));
+    const double f5x = par->p5 * par->Vcx * Vc, f5y = par->p5 * par->Vcy * Vc;
     int i;
     for (i = 0; i < 3; ++i) {
         dz[i] = z[i + 3];
         scale[i] = fabs(z[i + 3]);
     }
-    dz[3] = (cphi * S * ca - sphi * B * sa - dx - par->p4 * z[0] + par->p5 * par->Vcx * Vc) / par->p1;
-    dz[4] = (sphi * S * ca + cphi * B * sa - dy - par->p4 * z[1] + par->p5 * par->Vcy * Vc) / par->p1;
+    dz[3] = (cphi * S * ca - sphi * B * sa - dx - par->p4 * z[0] + f5x) / par->p1;
+    dz[4] = (sphi * S * ca + cphi * B * sa - dy - par->p4 * z[1] + f5y) / par->p1;
     dz[5] = (C * par->d_a - par->p7 * z[5] * fabs(z[5]) - m8 - par->p9) / par->p6;
     scale[3] = (fabs(S) + fabs(B) + fabs(dx) + fabs(par->p4 * z[0]) + fabs(par->p5 * par->Vcx * Vc)) / par->p1;
     scale[4] = (fabs(S) + fabs(B) + fabs(dy) + fabs(par->p4 * z[1]) + fabs(par->p5 * par->Vcy * Vc)) / par->p1;
     scale[5] = (fabs(C * par->d_a) + fabs(par->p7 * z[5] * z[5]) + par->p8 * Vc * Vc + par->p9) / par->p6;
 }
 
-/* The plant computes cos phi, sin phi and the current's half-angle term from one sin/cos of phi / 2
- * (Taylor-corrected from a grid point k / 16), with |Vc| and phi_c cached per current: within
- * 1e-15 of each term's scale of the formula with libm (plus the rounding of phi itself, 2 eps |phi|), over phi across grid points and cell
- * edges, near +-pi/2 and pi, for large |phi| and past the grid's range (libm directly), for
- * currents from every direction (also -0.0, whose phi_c is pi). */
-static void test_one_sincos_form(void)
+/* The plant hoists its constants (|Vc| and phi_c cached per current, the current's force and
+ * moment factors, the thrust sums): still the formula's doubles bit for bit, for phi around the
+ * circle and large, for currents from every direction (also -0.0, whose phi_c is pi), and the
+ * same with the model's cache as without. */
+static void test_hoisted_constants_keep_the_formula(void)
 {
     static const double phis[] = {0.0, -0.0, 1e-300, 0.03125, 0.03125 - 1e-17, 0.0625, -0.0625 + 1e-16,
                                   0.5235987755982988, 1.5707963267948966, -1.5707963267948966, 3.141592653589793,
@@ -1086,9 +1086,7 @@ static void test_one_sincos_form(void)
                 const double e = fabs(dz[k] - ref[k]) / scale[k];
                 if (e > worst)
                     worst = e;
-                /* + 2 eps |phi|: the reference's own phi - phi_c (and libm's reduction of a large
-                 * phi) is rounded to ulp(phi), which moves its sine by that much */
-                if (!(e <= 1e-15 + 2.0 * DBL_EPSILON * fabs(phis[i])) || memcmp(&dz[k], &dm[k], sizeof dz[k]) != 0) {
+                if (memcmp(&dz[k], &ref[k], sizeof dz[k]) != 0 || memcmp(&dz[k], &dm[k], sizeof dz[k]) != 0) {
                     ++bad;
                     printf("  phi %.17g, Vc (%g, %g), dz[%d] = %.17g, model %.17g, reference %.17g\n", phis[i],
                            currents[j][0], currents[j][1], k, dz[k], dm[k], ref[k]);
@@ -1096,8 +1094,8 @@ static void test_one_sincos_form(void)
             }
         }
     }
-    CHECK(bad == 0, "%d derivatives off the libm formula by more than 1e-15 of their scale "
-                    "(or cached and uncached current differ); worst %.3g", bad, worst);
+    CHECK(bad == 0, "%d derivatives not bit for bit the formula's (or cached and uncached current differ); "
+                    "worst %.3g of their scale", bad, worst);
 }
 
 /* The current's constants are cached in the model block: a change of par.Vcx, par.Vcy (the
@@ -1125,15 +1123,14 @@ static void test_current_cache(void)
     CHECK(rov_plant_step(&a, 0.01) == 0 && rov_plant_step(&b, 0.01) == 0 && memcmp(a.z, b.z, sizeof a.z) == 0,
           "the step brings the cache up to date: same state as a plant started with that current");
     CHECK(memcmp(&a.cur, &b.cur, sizeof a.cur) == 0, "updated cache = the cache of that current");
-    a.cur.sin_hc = -a.cur.sin_hc;
+    a.cur.phi_c = -a.cur.phi_c;
     CHECK(rov_plant_check_current(&a) == -1, "a cache that disagrees with its key is refused");
     memset(&z, 0, sizeof z);
     CHECK(rov_plant_check_current(&z) == 0, "a zeroed block's cache is stale (ok = 0), not refused");
 }
 
-/* A step against classic RK4 written out here with the libm formula: the plant's grid-point
- * sin/cos must follow phi across many cells of its grid (phi_dot 6 rad/s over 0.1 s: 0.6 rad,
- * ten cells) and in both directions, to within 1e-13 of each state's scale. */
+/* A step against classic RK4 written out here with the formula: 100 sub-steps of a fast turn
+ * (phi_dot 6 rad/s over 0.1 s) in both directions, bit for bit. */
 static void test_step_matches_reference_rk4(void)
 {
     static const double spins[] = {6.0, -6.0, 0.05};
@@ -1177,8 +1174,7 @@ static void test_step_matches_reference_rk4(void)
             if (e > worst)
                 worst = e;
         }
-        CHECK(worst <= 1e-13, "phi_dot %g: the step is %.3g (relative) off RK4 with the libm formula", spins[j],
-              worst);
+        CHECK(worst == 0.0, "phi_dot %g: the step is %.3g (relative) off RK4 with the formula", spins[j], worst);
         CHECK(fabs(m.z[2] - par.z0[2]) > 0.5 * fabs(spins[j]) * h, "phi moved (%g rad)", m.z[2] - par.z0[2]);
     }
 }
@@ -1191,7 +1187,7 @@ int main(void)
     test_equilibrium_and_current();
     test_drag_terms();
     test_thruster_map();
-    test_one_sincos_form();
+    test_hoisted_constants_keep_the_formula();
     test_current_cache();
     test_step_matches_reference_rk4();
     test_symmetry_in_motion();
