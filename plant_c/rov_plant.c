@@ -11,6 +11,7 @@
 
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -27,17 +28,81 @@
 
 /* Quantities of eq. (1)-(2) that do not change during a step. */
 typedef struct {
-    double Vc_abs;     /* |Vc| */
-    double phi_c;      /* phi_c = atan2(Vcy, Vcx): direction of the current */
+    double Vc_abs;         /* |Vc| */
+    double phi_c;          /* phi_c = atan2(Vcy, Vcx): direction of the current */
     double cos_a, sin_a;
+    double f5x, f5y;       /* p5 Vcx |Vc|, p5 Vcy |Vc|: the current's force, as eq. (1) groups it */
+    double k8;             /* p8 |Vc|^2: the factor of the current's yaw moment */
 } rov_consts;
+
+/* The current's constants; the only place hypot and atan2 are called (once per current). */
+static void current_of(double Vcx, double Vcy, rov_current *cur)
+{
+    const double phi_c = atan2(Vcy, Vcx);
+    cur->key[0] = Vcx;
+    cur->key[1] = Vcy;
+    cur->ok = 1.0;
+    cur->Vc_abs = hypot(Vcx, Vcy);
+    cur->phi_c = phi_c;
+}
+
+static int same_bits(double a, double b)
+{
+    /* bits, not ==: -0.0 == 0.0, but atan2 tells them apart (phi_c = pi or 0 for Vcy = 0) */
+    uint64_t ua, ub;
+    memcpy(&ua, &a, sizeof ua);
+    memcpy(&ub, &b, sizeof ub);
+    return ua == ub;
+}
+
+static int current_fresh(const rov_plant *m)
+{
+    return m->cur.ok == 1.0 && same_bits(m->cur.key[0], m->par.Vcx) && same_bits(m->cur.key[1], m->par.Vcy);
+}
+
+/* The products keep eq. (1)'s order of evaluation ((p5 Vcx) |Vc|, (p8 |Vc|) |Vc|): the same
+ * doubles as when they were formed inside every derivative. */
+static void consts_from(const rov_plant_params *par, const rov_current *cur, rov_consts *c)
+{
+    c->Vc_abs = cur->Vc_abs;
+    c->phi_c = cur->phi_c;
+    c->cos_a = cos(ROV_ALPHA);
+    c->sin_a = sin(ROV_ALPHA);
+    c->f5x = par->p5 * par->Vcx * cur->Vc_abs;
+    c->f5y = par->p5 * par->Vcy * cur->Vc_abs;
+    c->k8 = par->p8 * cur->Vc_abs * cur->Vc_abs;
+}
 
 static void consts_of(const rov_plant_params *par, rov_consts *c)
 {
-    c->Vc_abs = hypot(par->Vcx, par->Vcy);
-    c->phi_c = atan2(par->Vcy, par->Vcx);
-    c->cos_a = cos(ROV_ALPHA);
-    c->sin_a = sin(ROV_ALPHA);
+    rov_current cur;
+    current_of(par->Vcx, par->Vcy, &cur);
+    consts_from(par, &cur, c);
+}
+
+static void model_consts(const rov_plant *m, rov_consts *c)
+{
+    if (current_fresh(m))
+        consts_from(&m->par, &m->cur, c);
+    else
+        consts_of(&m->par, c);
+}
+
+void rov_plant_update_current(rov_plant *m)
+{
+    if (!current_fresh(m))
+        current_of(m->par.Vcx, m->par.Vcy, &m->cur);
+}
+
+int rov_plant_check_current(const rov_plant *m)
+{
+    rov_current fresh;
+    if (!(m->cur.ok == 1.0))
+        return 0; /* never used unless ok = 1 (and its key is the current's) */
+    if (!isfinite(m->cur.key[0]) || !isfinite(m->cur.key[1]))
+        return -1;
+    current_of(m->cur.key[0], m->cur.key[1], &fresh);
+    return memcmp(&fresh, &m->cur, sizeof fresh) == 0 ? 0 : -1;
 }
 
 void rov_plant_default_params(rov_plant_params *par)
@@ -255,9 +320,10 @@ static void take_sample(rov_plant *m, double k)
 void rov_plant_measured(const rov_plant *m, double meas[ROV_SENSOR_NCH])
 {
     const rov_sensor_params *s = &m->par.sensor;
+    const int on = rov_sensor_on(s); /* once, not per channel: this runs after every step */
     int c;
     for (c = 0; c < ROV_SENSOR_NCH; ++c) {
-        if (rov_sensor_on(s))
+        if (on)
             meas[c] = m->meas[c];
         else
             /* bias 0 hands out z itself: z + 0.0 would turn a -0.0 into +0.0 */
@@ -294,6 +360,7 @@ void rov_plant_init(rov_plant *m, const rov_plant_params *par, double t0)
     m->fault_latched = 0;
     m->t_start = t0;
     m->sensor_k = -1.0;
+    current_of(par->Vcx, par->Vcy, &m->cur);
     take_sample(m, 0.0);
 }
 
@@ -339,19 +406,35 @@ void rov_plant_actual_thrust(const rov_plant *m, double t, double T_act[ROV_PLAN
     thrust_at(par, m->T_cmd, faulted, T_pre, t, T_act);
 }
 
-static void derivatives_c(const rov_plant_params *par, const rov_consts *c,
-                          const double z[ROV_PLANT_NZ], const double T_act[ROV_PLANT_NT],
-                          double dz[ROV_PLANT_NZ])
+/* S, B and C d_a of eq. (2) for held actual thrusts, formed once per thrust change rather than
+ * per evaluation (the same sums, so the same doubles). */
+typedef struct {
+    double S, B, Mz;
+} rov_drive;
+
+static void drive_of(const rov_plant_params *par, const double T_act[ROV_PLANT_NT], rov_drive *d)
+{
+    /* eq. (2): S drives along the body diagonal, B across it, C turns */
+    const double C = -T_act[0] + T_act[1] - T_act[2] + T_act[3];
+    d->S = T_act[0] + T_act[1] + T_act[2] + T_act[3];
+    d->B = -T_act[0] - T_act[1] + T_act[2] + T_act[3];
+    d->Mz = C * par->d_a;
+}
+
+/* Every result of the plant is bit for bit what it was before issue 10's work: the constants
+ * hoisted out of it (|Vc|, phi_c, the current's force and moment factors, the thrust sums) are the
+ * same expressions evaluated in the same order.  Not done, though cheaper: cos phi, sin phi and
+ * sin((phi - phi_c) / 2) from one sin/cos of phi / 2 (half-angle identities, within a few ulp):
+ * the controller answers a last-ulp difference of the state at the step of a detection right
+ * after an abrupt fault with tens of newtons, and in some runs with a detection a step later
+ * (shipped campaign runs 2, 59, 79, 143, 167; benchmarks/compare_builds.py has them as cases). */
+static void derivatives_c(const rov_plant_params *par, const rov_consts *c, const rov_drive *d,
+                                 const double z[ROV_PLANT_NZ], double dz[ROV_PLANT_NZ])
 {
     const double phi = z[2];
     const double cphi = cos(phi), sphi = sin(phi);
-    /* eq. (2): S drives along the body diagonal, B across it, C turns */
-    const double S = T_act[0] + T_act[1] + T_act[2] + T_act[3];
-    const double B = -T_act[0] - T_act[1] + T_act[2] + T_act[3];
-    const double C = -T_act[0] + T_act[1] - T_act[2] + T_act[3];
-    const double Tx = cphi * S * c->cos_a - sphi * B * c->sin_a;
-    const double Ty = sphi * S * c->cos_a + cphi * B * c->sin_a;
-    const double Mz = C * par->d_a;
+    const double Tx = cphi * d->S * c->cos_a - sphi * d->B * c->sin_a;
+    const double Ty = sphi * d->S * c->cos_a + cphi * d->B * c->sin_a;
     /* eq. (1): V is the velocity relative to the water */
     const double Vx = z[3] - par->Vcx;
     const double Vy = z[4] - par->Vcy;
@@ -363,15 +446,24 @@ static void derivatives_c(const rov_plant_params *par, const rov_consts *c,
     dz[1] = z[4];
     dz[2] = z[5];
     /* p4 x, p4 y: restoring force of the supporting cable (a cable term of eq. 1);
-     * p5 Vc|Vc|: force of the current on the vehicle at rest */
+     * p5 Vc|Vc|: force of the current on the vehicle at rest (c->f5x, c->f5y) */
     dz[3] = (Tx - (par->p2 * ac + par->p3 * as) * Vx * V_abs - par->p4 * z[0]
-             + par->p5 * par->Vcx * c->Vc_abs) / par->p1;
+             + c->f5x) / par->p1;
     dz[4] = (Ty - (par->p2 * as + par->p3 * ac) * Vy * V_abs - par->p4 * z[1]
-             + par->p5 * par->Vcy * c->Vc_abs) / par->p1;
+             + c->f5y) / par->p1;
     /* p9: constant resistance moment M_c of the cable (the other cable term of eq. 1);
-     * p8 |Vc|^2 sin((phi - phi_c)/2): yaw moment of the current */
-    dz[5] = (Mz - par->p7 * z[5] * fabs(z[5])
-             - par->p8 * c->Vc_abs * c->Vc_abs * sin(0.5 * (phi - c->phi_c)) - par->p9) / par->p6;
+     * p8 |Vc|^2 sin((phi - phi_c)/2): yaw moment of the current (c->k8 = p8 |Vc|^2) */
+    dz[5] = (d->Mz - par->p7 * z[5] * fabs(z[5])
+             - c->k8 * sin(0.5 * (phi - c->phi_c)) - par->p9) / par->p6;
+}
+
+/* One evaluation on its own. */
+static void derivatives_once(const rov_plant_params *par, const rov_consts *c, const double z[ROV_PLANT_NZ],
+                             const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ])
+{
+    rov_drive d;
+    drive_of(par, T_act, &d);
+    derivatives_c(par, c, &d, z, dz);
 }
 
 void rov_plant_derivatives(const rov_plant_params *par, const double z[ROV_PLANT_NZ],
@@ -379,7 +471,15 @@ void rov_plant_derivatives(const rov_plant_params *par, const double z[ROV_PLANT
 {
     rov_consts c;
     consts_of(par, &c);
-    derivatives_c(par, &c, z, T_act, dz);
+    derivatives_once(par, &c, z, T_act, dz);
+}
+
+void rov_plant_model_derivatives(const rov_plant *m, const double z[ROV_PLANT_NZ],
+                                 const double T_act[ROV_PLANT_NT], double dz[ROV_PLANT_NZ])
+{
+    rov_consts c;
+    model_consts(m, &c);
+    derivatives_once(&m->par, &c, z, T_act, dz);
 }
 
 void rov_plant_update_fault(rov_plant *m, double t)
@@ -413,29 +513,37 @@ static void rk4_segment(const rov_plant_params *par, const rov_consts *c,
     double k1[ROV_PLANT_NZ], k2[ROV_PLANT_NZ], k3[ROV_PLANT_NZ], k4[ROV_PLANT_NZ];
     double zt[ROV_PLANT_NZ];
     double k;
+    rov_drive d;
     int i;
 
     /* Only eq. (12) makes the thrust depend on time within a segment. */
     thrust_at(par, T_cmd, faulted, T_pre, t0, T);
+    drive_of(par, T, &d);
     for (k = 0.0; k < n; k += 1.0) {
         /* time from an integer counter: no drift over long segments */
         const double ts = t0 + k * dt;
-        if (time_varying)
+        if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts, T);
-        derivatives_c(par, c, z, T, k1);
+            drive_of(par, T, &d);
+        }
+        derivatives_c(par, c, &d, z, k1);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + 0.5 * dt * k1[i];
-        if (time_varying)
+        if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts + 0.5 * dt, T);
-        derivatives_c(par, c, zt, T, k2);
+            drive_of(par, T, &d);
+        }
+        derivatives_c(par, c, &d, zt, k2);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + 0.5 * dt * k2[i];
-        derivatives_c(par, c, zt, T, k3);
+        derivatives_c(par, c, &d, zt, k3);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             zt[i] = z[i] + dt * k3[i];
-        if (time_varying)
+        if (time_varying) {
             thrust_at(par, T_cmd, faulted, T_pre, ts + dt, T);
-        derivatives_c(par, c, zt, T, k4);
+            drive_of(par, T, &d);
+        }
+        derivatives_c(par, c, &d, zt, k4);
         for (i = 0; i < ROV_PLANT_NZ; ++i)
             z[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -566,7 +674,8 @@ int rov_plant_step(rov_plant *m, double h)
         return 0;
     if (rov_plant_check_step(m, h, NULL, 0) != 0)
         return -2;
-    consts_of(par, &c);
+    rov_plant_update_current(m);
+    consts_from(par, &m->cur, &c);
     for (i = 0; i < ROV_PLANT_NZ; ++i)
         z[i] = m->z[i];
 

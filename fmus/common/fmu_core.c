@@ -18,12 +18,6 @@
 #include <stdio.h>
 #include <string.h>
 
-#define INSTANCE_MAGIC 0x32494d46u /* "FMI2" (kept: both layers' instances, told apart by generation) */
-
-/* Relative tolerance for currentCommunicationPoint against the FMU's own time: importers send
- * 0.30000000000000004 for 0.3 (t += h), which is 1.9e-16 relative; 1e-9 leaves room for 10^6
- * accumulated steps while still refusing a skipped or repeated step. */
-#define COMM_POINT_RTOL 1e-9
 
 const char *const fmu_log_category[LOG_N] = {"logEvents", "logStatusWarning", "logStatusError", "logStatusFatal",
                                              "logAll"};
@@ -88,15 +82,8 @@ const char *fmu_state_name(const fmu_instance *c, int state) {
 /* Entry guard                                                                                     */
 /* ---------------------------------------------------------------------------------------------- */
 
-/* A component from another FMU built on this layer has the same magic but another model. */
-fmu_instance *fmu_as_instance(void *comp, const fmu_model *model) {
-    fmu_instance *c = (fmu_instance *)comp;
-    if (c == NULL || c->magic != INSTANCE_MAGIC || c->model != model) return NULL;
-    return c;
-}
-
 /* need_type: FMU_IF_ME / FMU_IF_CS for interface-specific functions, -1 for any */
-int fmu_enter(fmu_instance *c, int mask, const char *fn, int need_type) {
+int fmu_enter_checked(fmu_instance *c, int mask, const char *fn, int need_type) {
     if (c == NULL) return 0; /* nothing to log with */
     if (c->log_mask & (1u << LOG_ALL)) fmu_logf(c, FMU_OK, LOG_ALL, "%s", fn);
     if (need_type >= 0 && (int)c->type != need_type) {
@@ -124,6 +111,16 @@ static char *str_dup(void *(*alloc)(size_t, size_t), const char *s) {
     char *d = (char *)alloc(1, n);
     if (d != NULL) memcpy(d, s, n);
     return d;
+}
+
+/* The table is sorted by vr, and ours number their variables 1..N without gaps: the row is then
+ * at vr - vars[0].vr, checked, before the binary search of any other numbering. */
+static inline const fmu_var_info *fmu_var_at(const fmu_model_desc *d, unsigned int vr) {
+    if (d->n_vars > 0) {
+        const size_t i = (size_t)(vr - d->vars[0].vr); /* wraps for vr < vars[0].vr: i >= n_vars */
+        if (i < d->n_vars && d->vars[i].vr == vr) return &d->vars[i];
+    }
+    return fmu_find_var(d, vr);
 }
 
 const fmu_var_info *fmu_find_var(const fmu_model_desc *d, unsigned int vr) {
@@ -239,6 +236,8 @@ static int build_model(fmu_instance *c, const char *fn) {
  * FMU spreads silently.  0 (logged, outputs marked stale so every read reports it) if one is not. */
 int fmu_outputs_finite(fmu_instance *c, const char *fn) {
     const fmu_model_desc *d = c->model->desc;
+    if (c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c))) return 1;
+    /* element by element, to name the output (or to find them all finite after an overflow) */
     for (size_t i = 0; i < d->n_vars; i++) {
         const fmu_var_info *v = &d->vars[i];
         if (v->type == FMU_REAL && v->causality == FMU_CAUS_OUTPUT && !isfinite(*real_at(c->vars, v))) {
@@ -269,6 +268,7 @@ void fmu_free_instance(fmu_instance *c) {
     fmu_free(c, c->vars);
     fmu_free(c, c->vars_backup);
     fmu_free(c, c->mdata);
+    fmu_free(c, c->slot);
     fmu_free(c, c->name);
     fmu_free(c, c->resource_dir);
     c->magic = 0; /* a later call with this dangling pointer is refused if the memory survives */
@@ -290,7 +290,7 @@ void fmu_reset_instance(fmu_instance *c) {
 
 /* The variable vr of the given type (-1: String, of which there are none), or NULL, logged. */
 const fmu_var_info *fmu_typed_var(const fmu_instance *c, const char *fn, int type, unsigned int vr) {
-    const fmu_var_info *v = fmu_find_var(c->model->desc, vr);
+    const fmu_var_info *v = fmu_var_at(c->model->desc, vr);
     if (v == NULL) {
         LOG_ERR(c, "%s: unknown value reference %u", fn, vr);
         return NULL;
@@ -350,11 +350,79 @@ static double elem_at(const void *values, size_t i, fmu_elem el) {
 
 void fmu_get_values(const fmu_instance *c, const unsigned int vr[], size_t nvr, void *value, fmu_elem el) {
     for (size_t i = 0; i < nvr; i++) {
-        const fmu_var_info *v = fmu_find_var(c->model->desc, vr[i]);
+        const fmu_var_info *v = fmu_var_at(c->model->desc, vr[i]);
         if (el == EL_DOUBLE) ((double *)value)[i] = *real_at(c->vars, v);
         else if (el == EL_INT) ((int *)value)[i] = *int_at(c->vars, v);
         else ((bool *)value)[i] = *int_at(c->vars, v) != 0;
     }
+}
+
+/* Up to this many value references a getter or setter keeps the offsets its check found, rather
+ * than looking every vr up a second time for the copy. */
+#define FAST_N 16
+
+
+/* 1 if every vr[i] is in the direct table with (entry & mask) == want, their offsets in off[];
+ * 0 if one is not (the caller then takes the general path, which knows why). */
+FMU_HOT int fmu_slots_match(const fmu_instance *c, const unsigned int vr[], size_t nvr, uint32_t mask, uint32_t want,
+                            size_t off[]) {
+    const uint32_t *slot = c->slot;
+    const size_t n = c->n_slot;
+    for (size_t i = 0; i < nvr; i++) {
+        uint32_t e;
+        if (vr[i] >= n) return 0;
+        e = slot[vr[i]];
+        if ((e & mask) != want) return 0;
+        off[i] = e >> FMU_SLOT_OFFSET_SHIFT;
+    }
+    return 1;
+}
+
+int fmu_get(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, void *value,
+            fmu_elem el) {
+    size_t off[FAST_N];
+    if (nvr == 0) return FMU_OK;
+    if (vr != NULL && value != NULL && type >= 0) {
+        if (!fmu_outputs_stale(c) && fmu_get_current(c, type, vr, nvr, value, el)) return FMU_OK;
+        if (fmu_outputs_stale(c) && nvr <= FAST_N && fmu_slots_match(c, vr, nvr, FMU_SLOT_TYPE, (uint32_t)type, off)) {
+            if (fmu_refresh(c, fn) != 0) return FMU_ERROR;
+            for (size_t i = 0; i < nvr; i++) {
+                const char *p = (const char *)c->vars + off[i];
+                if (el == EL_DOUBLE) ((double *)value)[i] = *(const double *)(const void *)p;
+                else if (el == EL_INT) ((int *)value)[i] = *(const int *)(const void *)p;
+                else ((bool *)value)[i] = *(const int *)(const void *)p != 0;
+            }
+            return FMU_OK;
+        }
+    }
+    /* anything else, and every refusal with its reason */
+    if (fmu_get_prologue(c, fn, type, vr, nvr, value) != 0) return FMU_ERROR;
+    fmu_get_values(c, vr, nvr, value, el);
+    return FMU_OK;
+}
+
+int fmu_api_get_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, double value[]) {
+    if (!fmu_enter(c, M_GET, fn, -1)) return FMU_ERROR;
+    return fmu_get(c, fn, FMU_REAL, vr, nvr, value, EL_DOUBLE);
+}
+
+FMU_HOT int fmu_set_plain_inputs(fmu_instance *c, const unsigned int vr[], size_t nvr, const double x[]) {
+    size_t off[FAST_N];
+    double acc = 0.0;
+    if (fmu_set_plain_run(c, vr, nvr, x)) return 1;
+    if (nvr > FAST_N || !fmu_slots_match(c, vr, nvr, FMU_SLOT_TYPE | FMU_SLOT_PLAIN_INPUT,
+                                         FMU_REAL | FMU_SLOT_PLAIN_INPUT, off))
+        return 0;
+    for (size_t i = 0; i < nvr; i++) acc += x[i] * 0.0;
+    if (acc != 0.0) return 0;
+    for (size_t i = 0; i < nvr; i++) *(double *)(void *)((char *)c->vars + off[i]) = x[i];
+    c->dirty = 1;
+    return 1;
+}
+
+int fmu_api_set_real(fmu_instance *c, const char *fn, const unsigned int vr[], size_t nvr, const double value[]) {
+    if (!fmu_enter(c, M_SET_REAL, fn, -1)) return FMU_ERROR;
+    return fmu_set(c, fn, FMU_REAL, vr, nvr, value, EL_DOUBLE);
 }
 
 int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
@@ -366,6 +434,9 @@ int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int
         LOG_ERR(c, "%s: vr[] and value[] must not be NULL when nvr = %zu", fn, nvr);
         return -1;
     }
+    if (type == FMU_REAL && el == EL_DOUBLE && c->state != ST_CONT_MODE &&
+        fmu_set_plain_inputs(c, vr, nvr, (const double *)values))
+        return 0;
     for (size_t i = 0; i < nvr; i++) {
         const fmu_var_info *v = fmu_typed_var(c, fn, type, vr[i]);
         const char *why;
@@ -394,7 +465,7 @@ int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int
     }
     if (tunable) memcpy(c->vars_backup, c->vars, M->desc->vars_size);
     for (size_t i = 0; i < nvr; i++) {
-        const fmu_var_info *v = fmu_find_var(M->desc, vr[i]);
+        const fmu_var_info *v = fmu_var_at(M->desc, vr[i]);
         if (type == FMU_REAL) *real_at(c->vars, v) = elem_at(values, i, el);
         else if (type == FMU_INTEGER) *int_at(c->vars, v) = (int)elem_at(values, i, el);
         else *int_at(c->vars, v) = elem_at(values, i, el) != 0.0 ? 1 : 0;
@@ -410,6 +481,11 @@ int fmu_set_values(fmu_instance *c, const char *fn, int type, const unsigned int
     }
     c->dirty = 1;
     return 0;
+}
+
+int fmu_set(fmu_instance *c, const char *fn, int type, const unsigned int vr[], size_t nvr, const void *values,
+            fmu_elem el) {
+    return fmu_set_values(c, fn, type, vr, nvr, values, el) == 0 ? FMU_OK : FMU_ERROR;
 }
 
 /* ---------------------------------------------------------------------------------------------- */
@@ -634,7 +710,7 @@ fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc
     const fmu_model_desc *d = M->desc;
     fmu_instance *c = (fmu_instance *)alloc(1, sizeof *c);
     if (c == NULL) return NULL;
-    c->magic = INSTANCE_MAGIC;
+    c->magic = FMU_INSTANCE_MAGIC;
     c->generation = generation;
     c->model = M;
     c->env = env;
@@ -648,9 +724,47 @@ fmu_instance *fmu_new_instance(const fmu_model *M, int generation, void *(*alloc
     c->vars = fmu_alloc(c, d->vars_size);
     c->vars_backup = fmu_alloc(c, d->vars_size);
     c->mdata = fmu_alloc(c, M->model_size > 0 ? M->model_size : 1);
-    if (c->name == NULL || c->vars == NULL || c->vars_backup == NULL || c->mdata == NULL) {
+    /* a table of max vr + 1 entries, if that is not much more than the variables */
+    c->n_slot = d->n_vars > 0 && d->vars[d->n_vars - 1].vr < 4 * d->n_vars + 64 ? d->vars[d->n_vars - 1].vr + 1u : 0u;
+    c->slot = (uint32_t *)fmu_alloc(c, (c->n_slot > 0 ? c->n_slot : 1) * sizeof(uint32_t));
+    if (c->name == NULL || c->vars == NULL || c->vars_backup == NULL || c->mdata == NULL || c->slot == NULL) {
         fmu_free_instance(c);
         return NULL;
+    }
+    /* the direct value-reference table, indexed by vr (our vrs are 1..N; a sparse numbering gets
+     * none), and the runs of consecutive vrs with the same flags and adjacent values */
+    for (size_t k = 0; k < c->n_slot; k++) c->slot[k] = FMU_SLOT_NONE;
+    for (size_t i = 0; i < d->n_vars; i++) {
+        const fmu_var_info *v = &d->vars[i];
+        const int plain = v->type == FMU_REAL && v->causality == FMU_CAUS_INPUT &&
+                          v->variability != FMU_VAR_CONSTANT && !v->has_min && !v->has_max;
+        if (v->vr < c->n_slot && v->type <= FMU_BOOLEAN && v->offset <= FMU_SLOT_OFFSET_MAX)
+            c->slot[v->vr] = (uint32_t)v->offset << FMU_SLOT_OFFSET_SHIFT | 1u << 3 | v->type |
+                             (plain ? FMU_SLOT_PLAIN_INPUT : 0u);
+    }
+    for (size_t k = c->n_slot; k-- > 1;) {
+        const uint32_t e = c->slot[k - 1], next = c->slot[k];
+        const size_t size = (e & FMU_SLOT_TYPE) == FMU_REAL ? sizeof(double) : sizeof(int);
+        if (e != FMU_SLOT_NONE && next != FMU_SLOT_NONE && (e & 7u) == (next & 7u) &&
+            (next >> FMU_SLOT_OFFSET_SHIFT) == (e >> FMU_SLOT_OFFSET_SHIFT) + size && FMU_SLOT_RUN(next) < 255u)
+            c->slot[k - 1] = (e & ~(0xffu << 3)) | (FMU_SLOT_RUN(next) + 1u) << 3;
+    }
+    /* the Real outputs as runs of adjacent doubles, for the summed finiteness check */
+    c->n_out_runs = 0;
+    for (size_t i = 0; i < d->n_vars && c->n_out_runs <= FMU_OUT_RUNS; i++) {
+        const fmu_var_info *v = &d->vars[i];
+        size_t *last = c->n_out_runs > 0 ? c->out_run[c->n_out_runs - 1] : NULL;
+        if (v->type != FMU_REAL || v->causality != FMU_CAUS_OUTPUT) continue;
+        if (last != NULL && v->offset == last[0] + last[1] * sizeof(double)) {
+            last[1]++;
+        } else if (c->n_out_runs++ < FMU_OUT_RUNS) {
+            c->out_run[c->n_out_runs - 1][0] = v->offset;
+            c->out_run[c->n_out_runs - 1][1] = 1;
+        }
+    }
+    if (c->n_out_runs > 0 && c->n_out_runs <= FMU_OUT_RUNS) {
+        c->out_p = (const double *)(const void *)((const char *)c->vars + c->out_run[0][0]);
+        c->out_n = c->out_run[0][1];
     }
     fmu_reset_instance(c);
     return c;
@@ -698,40 +812,11 @@ int fmu_exit_init(fmu_instance *c, const char *fn) {
     return 0;
 }
 
-int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h) {
-    char msg[FMU_MSG_LEN] = "";
-    double tol;
-    if (!isfinite(tc) || !isfinite(h) || h <= 0.0) {
-        LOG_ERR(c, "%s: need a finite currentCommunicationPoint and communicationStepSize > 0, got t = %g, h = %g", fn,
-                tc, h);
-        return -1;
-    }
-    tol = COMM_POINT_RTOL * fmax(fmax(fabs(tc), fabs(c->time)), h);
-    if (fabs(tc - c->time) > tol) {
-        LOG_ERR(c, "%s: currentCommunicationPoint = %.17g does not match the FMU time %.17g "
-                   "(relative tolerance %g): a skipped or repeated step?",
-                fn, tc, c->time, COMM_POINT_RTOL);
-        return -1;
-    }
-    if (c->stop_defined && tc + h > c->stop_time + COMM_POINT_RTOL * fmax(fabs(c->stop_time), h)) {
-        LOG_ERR(c, "%s: step to t = %.17g goes beyond the stopTime %.17g of %s", fn, tc + h, c->stop_time,
-                c->generation == 3 ? "fmi3EnterInitializationMode" : "fmi2SetupExperiment");
-        return -1;
-    }
-    if (c->dirty) c->model->inputs(c->mdata, c->vars);
-    if (c->model->do_step(c, c->mdata, tc, h, msg, sizeof msg) != 0) {
-        LOG_ERR(c, "%s: step from t = %.17g with h = %g failed: %s", fn, tc, h, msg);
-        c->state = ST_ERROR;
-        return -1;
-    }
-    c->time = tc + h;
-    c->model->outputs(c->mdata, c->vars, c->time);
-    c->dirty = 0;
-    if (!fmu_outputs_finite(c, fn)) {
-        c->state = ST_ERROR;
-        return -1;
-    }
-    return 0;
+int fmu_do_step(fmu_instance *c, const char *fn, double tc, double h) { return fmu_do_step_common(c, fn, tc, h); }
+
+int fmu_api_do_step(fmu_instance *c, const char *fn, double tc, double h) {
+    if (!fmu_enter(c, ST_STEP_COMPLETE, fn, FMU_IF_CS)) return FMU_ERROR;
+    return fmu_do_step(c, fn, tc, h) == 0 ? FMU_OK : FMU_ERROR;
 }
 
 /* ---------------------------------------------------------------------------------------------- */
