@@ -425,16 +425,22 @@ static void force_of_sbc(const heading *hd, const double sbc[3], double d_a, dou
     F[2] = C * d_a;
 }
 
+/* eq. (2) for thrusts T at heading hd. */
+static void force_of_thrusts(const heading *hd, const double T[ROV_CTRL_NT], double d_a, double F[3])
+{
+    double sbc[3];
+    thrust_sbc(T, sbc);
+    force_of_sbc(hd, sbc, d_a, F);
+}
+
 void rov_ctrl_thrust_map(double phi, const double T[ROV_CTRL_NT], double d_a, double F[3])
 {
     /* eq. (2); the public form, with cos(phi) and sin(phi) themselves */
     heading hd;
-    double sbc[3];
     hd.c = cos(phi);
     hd.s = sin(phi);
     hd.ch = hd.sh = 0.0; /* not used by force_of_sbc */
-    thrust_sbc(T, sbc);
-    force_of_sbc(&hd, sbc, d_a, F);
+    force_of_thrusts(&hd, T, d_a, F);
 }
 
 /* Generalised force in the world frame -> [S, B, C] in thrust units (inverse of eq. (2)). */
@@ -824,10 +830,9 @@ static double dot_col(const double r[3], int k)
 static void transfer_to_fault(rov_ctrl *c, const heading *hd, int k, double dT)
 {
     const rov_ctrl_params *par = &c->par;
-    double Tk[ROV_CTRL_NT] = {0.0, 0.0, 0.0, 0.0}, sbc[3], F[3];
+    double Tk[ROV_CTRL_NT] = {0.0, 0.0, 0.0, 0.0}, F[3];
     Tk[k] = dT;
-    thrust_sbc(Tk, sbc);
-    force_of_sbc(hd, sbc, par->d_a, F);
+    force_of_thrusts(hd, Tk, par->d_a, F);
     c->d_hat[0] -= F[0] / par->p1;
     c->d_hat[1] -= F[1] / par->p1;
     c->d_hat[2] -= F[2] / par->p6;
@@ -1061,11 +1066,7 @@ static void compute_command(rov_ctrl *c, const heading *hd, const current_terms 
     }
     if (c->reconfigured)
         c->T[fixed] = 0.0; /* the failed thruster is dropped; it still acts with fault_estimate */
-    {
-        double sbc[3];
-        thrust_sbc(c->T_model, sbc);
-        force_of_sbc(hd, sbc, par->d_a, c->u);
-    }
+    force_of_thrusts(hd, c->T_model, par->d_a, c->u);
 }
 
 /* Filter at rest at the measurement zp0, reference at zp0 heading for zd. */
@@ -1123,7 +1124,8 @@ static int all_finite(const double *v, int n)
 }
 
 /* Every number of a rov_ctrl a later step reads or an importer sees (array, count): one NaN here
- * spreads to the thrusts. */
+ * spreads to the thrusts.  rov_ctrl_finite tests them as the one block of doubles they are; the
+ * list keeps that block honest (below). */
 #define ROV_CTRL_NUMBERS(EACH, c)                                                                  \
     EACH(&(c)->t, 1) EACH(&(c)->t0, 1) EACH((c)->zh, 3) EACH((c)->xi, 3) EACH((c)->d_hat, 3)       \
     EACH((c)->d_ctrl, 3) EACH((c)->zh_pred, 3) EACH((c)->xi_pred, 3) EACH(&(c)->P[0][0], 18)       \
@@ -1138,7 +1140,6 @@ static int all_finite(const double *v, int n)
     EACH((c)->r_iso, 3) EACH(&(c)->r_iso_peak2, 1) EACH(&(c)->t_grow, 1) EACH((c)->cusum, 2)       \
     EACH(&(c)->sigma_C, 1)
 
-#define ROV_ALL_FINITE(v, n) &&all_finite(v, n)
 #define ROV_COUNT(v, n) +(n)
 
 /* They are the doubles of the struct from t to sigma_C, contiguous (the struct has no padding):
@@ -1171,7 +1172,7 @@ int rov_ctrl_finite(const rov_ctrl *c)
         s0 += v[i];
     if (isfinite(((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))))
         return 1;
-    return 1 ROV_CTRL_NUMBERS(ROV_ALL_FINITE, c);
+    return all_finite(v, (int)n);
 }
 
 int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, const double zp0[3],
@@ -1231,7 +1232,6 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
     /* The step works in place on a copy of what it may change, everything after the parameters
      * (a step never changes those), kept to be put back: a non-finite result leaves c as it was. */
     unsigned char saved[sizeof(rov_ctrl) - offsetof(rov_ctrl, t)];
-    rov_ctrl *const n = c;
     heading hd;
     current_terms cu;
     double fv0[3];
@@ -1242,63 +1242,63 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
     if (h > c->par.h_comm_max * (1.0 + ROV_NSUB_SLACK))
         return -2;
     memcpy(saved, (unsigned char *)c + offsetof(rov_ctrl, t), sizeof saved);
-    if (!n->started) {
+    if (!c->started) {
         /* inputs set after initialisation are a fresh measurement at t0, not a displacement */
-        start_at(n, t, zp, zd);
+        start_at(c, t, zp, zd);
     } else {
         /* a sensor slower than the step holds its value: only a changed value is a sample,
          * unless it stays the same for longer than any sensor's period (a noise-free
          * measurement of a vehicle at rest can repeat to the bit) */
         for (i = 0; i < 3; ++i)
-            if (zp[i] != n->z_last[i])
+            if (zp[i] != c->z_last[i])
                 fresh = 1;
-        if (t - n->t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
+        if (t - c->t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
             fresh = 1;
     }
     if (fresh) {
-        update_noise(n, zp, t - n->t_sample);
-        n->t_sample = t;
+        update_noise(c, zp, t - c->t_sample);
+        c->t_sample = t;
         for (i = 0; i < 3; ++i) {
-            const double sigma = rov_ctrl_sigma(n, i);
+            const double sigma = rov_ctrl_sigma(c, i);
             const double R = sigma * sigma;
-            const double nu = i < 2 ? zp[i] - n->zh_pred[i] : wrap_pi(zp[i] - n->zh_pred[i]);
-            correct_axis(n, i, nu, R);
+            const double nu = i < 2 ? zp[i] - c->zh_pred[i] : wrap_pi(zp[i] - c->zh_pred[i]);
+            correct_axis(c, i, nu, R);
         }
     } else {
         for (i = 0; i < 3; ++i) {
-            n->zh[i] = n->zh_pred[i];
-            n->xi[i] = n->xi_pred[i];
+            c->zh[i] = c->zh_pred[i];
+            c->xi[i] = c->xi_pred[i];
         }
     }
     for (i = 0; i < 3; ++i)
-        if (fabs(zd[i] - n->zd_in[i]) > ROV_ZD_EPS) {
-            ref_plan(n, t, zd); /* from the reference state at t: the move starts smoothly */
+        if (fabs(zd[i] - c->zd_in[i]) > ROV_ZD_EPS) {
+            ref_plan(c, t, zd); /* from the reference state at t: the move starts smoothly */
             break;
         }
-    ref_eval(n, t);
+    ref_eval(c, t);
 
     /* the heading estimate is final for this step: one sincos serves the detection, the command
      * and the first stage of the prediction */
-    hd = heading_of(n->zh[2]);
-    cu = current_of(&n->par);
-    if (n->par.fdi_enabled)
-        fdi_update(n, t, h, &hd);
+    hd = heading_of(c->zh[2]);
+    cu = current_of(&c->par);
+    if (c->par.fdi_enabled)
+        fdi_update(c, t, h, &hd);
     for (i = 0; i < 3; ++i) {
         /* the control compensates the disturbance estimate through a first-order filter of a
          * few steps (the Q-filter of a disturbance observer): a near-deadbeat estimate fed back
          * at once, with one step of exchange delay, makes a loop that rings at the Nyquist rate */
         const double g = h / (h + ROV_QFILTER_STEPS * h);
-        n->d_ctrl[i] += g * (n->d_hat[i] - n->d_ctrl[i]);
+        c->d_ctrl[i] += g * (c->d_hat[i] - c->d_ctrl[i]);
     }
-    compute_command(n, &hd, &cu, fv0);
-    predict_mean(n, h, &hd, &cu, fv0);
-    predict_cov(n, h);
+    compute_command(c, &hd, &cu, fv0);
+    predict_mean(c, h, &hd, &cu, fv0);
+    predict_cov(c, h);
 
-    if (!rov_ctrl_finite(n)) {
+    if (!rov_ctrl_finite(c)) {
         memcpy((unsigned char *)c + offsetof(rov_ctrl, t), saved, sizeof saved);
         return -1;
     }
-    n->t = t + h;
-    n->started = 1;
+    c->t = t + h;
+    c->started = 1;
     return 0;
 }
