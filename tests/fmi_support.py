@@ -287,3 +287,21 @@ def copy_checkout(dest: Path, untracked: bool = False) -> Path:
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / name)
     return dest
+
+
+def build_tree(dest: Path, model: str, spec: str, glue_name: str, glue: str) -> Path:
+    """A copy of the parts of the repository fmus/build.py reads, plus a model of the test's own
+    (fmus/<model>/variables.toml = spec, fmus/<model>/<glue_name> = glue); returns dest."""
+    for d in ("fmus", "plant_c", "controller_c"):
+        if (ROOT / d).exists():
+            shutil.copytree(ROOT / d, dest / d, ignore=shutil.ignore_patterns("__pycache__", "*.o", "*.so"))
+    (dest / "fmus" / model).mkdir()
+    (dest / "fmus" / model / "variables.toml").write_text(spec)
+    (dest / "fmus" / model / glue_name).write_text(glue)
+    return dest
+
+
+def run_build(tree: Path, *args: str) -> subprocess.CompletedProcess:
+    """That tree's fmus/build.py with args (output captured, 300 s timeout)."""
+    return subprocess.run([sys.executable, str(tree / "fmus" / "build.py"), *args], capture_output=True,
+                          text=True, timeout=300)

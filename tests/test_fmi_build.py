@@ -4,9 +4,6 @@ and reproducible."""
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -14,7 +11,7 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
-from fmi_support import ROOT, Instance, expect_error, extract
+from fmi_support import Instance, build_tree, expect_error, extract, run_build
 
 # A model in the README's format: y = gain * u, a running count of steps, a switch.
 ECHO_SPEC = '''
@@ -125,23 +122,11 @@ const fmu_model FMU_MODEL_SYMBOL = {&Echo_desc, sizeof(echo), check, init, input
 @pytest.fixture(scope="module")
 def tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A copy of the parts of the repository the build reads, plus the Echo model."""
-    root = tmp_path_factory.mktemp("buildtree")
-    for d in ("fmus", "plant_c", "controller_c"):
-        if (ROOT / d).exists():
-            shutil.copytree(ROOT / d, root / d, ignore=shutil.ignore_patterns("__pycache__", "*.o", "*.so"))
-    (root / "fmus" / "Echo").mkdir()
-    (root / "fmus" / "Echo" / "variables.toml").write_text(ECHO_SPEC)
-    (root / "fmus" / "Echo" / "echo_fmu.c").write_text(ECHO_GLUE)
-    return root
-
-
-def build(tree: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(tree / "fmus" / "build.py"), *args], capture_output=True,
-                          text=True, timeout=300)
+    return build_tree(tmp_path_factory.mktemp("buildtree"), "Echo", ECHO_SPEC, "echo_fmu.c", ECHO_GLUE)
 
 
 def test_a_new_model_is_built_from_its_spec_and_glue(tree: Path, tmp_path: Path) -> None:
-    res = build(tree, "--out", str(tmp_path / "out"), "--models", "Echo")
+    res = run_build(tree, "--out", str(tmp_path / "out"), "--models", "Echo")
     assert res.returncode == 0, res.stderr
     fmu = tmp_path / "out" / "Echo.fmu"
     assert validate_fmu(str(fmu)) == []
@@ -182,7 +167,7 @@ def test_a_broken_spec_stops_the_build_with_the_reason(tree: Path, tmp_path: Pat
     }[reason]
     try:
         spec.write_text(bad)
-        res = build(tree, "--out", str(tmp_path / "out"), "--models", "Echo")
+        res = run_build(tree, "--out", str(tmp_path / "out"), "--models", "Echo")
         assert res.returncode == 1
         assert reason in res.stderr and "Echo" in res.stderr, res.stderr
     finally:
@@ -190,24 +175,24 @@ def test_a_broken_spec_stops_the_build_with_the_reason(tree: Path, tmp_path: Pat
 
 
 def test_unknown_model_is_an_error(tree: Path, tmp_path: Path) -> None:
-    res = build(tree, "--out", str(tmp_path / "out"), "--models", "NoSuchModel")
+    res = run_build(tree, "--out", str(tmp_path / "out"), "--models", "NoSuchModel")
     assert res.returncode == 1 and "NoSuchModel" in res.stderr
 
 
 def test_rebuild_is_incremental_and_reproducible(tree: Path, tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    assert build(tree, "--out", str(a), "--models", "Echo").returncode == 0
+    assert run_build(tree, "--out", str(a), "--models", "Echo").returncode == 0
     fmu = a / "Echo.fmu"
     first = fmu.read_bytes()
     mtime = fmu.stat().st_mtime_ns
-    res = build(tree, "--out", str(a), "--models", "Echo")
+    res = run_build(tree, "--out", str(a), "--models", "Echo")
     assert res.returncode == 0 and "up to date" in res.stderr
     assert fmu.stat().st_mtime_ns == mtime                  # not rewritten
-    assert build(tree, "--out", str(b), "--models", "Echo").returncode == 0
+    assert run_build(tree, "--out", str(b), "--models", "Echo").returncode == 0
     assert (b / "Echo.fmu").read_bytes() == first           # same inputs, same bytes
     glue = tree / "fmus" / "Echo" / "echo_fmu.c"
     glue.write_text(glue.read_text() + "\n/* changed */\n")
-    res = build(tree, "--out", str(a), "--models", "Echo")
+    res = run_build(tree, "--out", str(a), "--models", "Echo")
     assert res.returncode == 0 and "wrote" in res.stderr    # a changed source is rebuilt
     with zipfile.ZipFile(fmu) as zf:
         assert b"/* changed */" in zf.read("sources/echo_fmu.c")
@@ -219,7 +204,7 @@ def test_a_broken_model_does_not_keep_the_others_from_being_built(tree: Path, tm
     try:
         spec.write_text(good.replace('type = "Real"', 'type = "Complex"', 1))
         # one target and generation: what is tested here does not depend on them (and stays fast)
-        res = build(tree, "--out", str(tmp_path / "out"), "--native-only", "--fmi", "2")
+        res = run_build(tree, "--out", str(tmp_path / "out"), "--native-only", "--fmi", "2")
         assert res.returncode == 1 and "build of Echo failed" in res.stderr, res.stderr
         assert (tmp_path / "out" / "ROVPlant.fmu").exists()
     finally:

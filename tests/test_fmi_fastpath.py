@@ -14,16 +14,13 @@ FMI 2.0 and 3.0.
 from __future__ import annotations
 
 import math
-import shutil
-import subprocess
-import sys
 from ctypes import c_double, c_size_t, c_uint32
 from pathlib import Path
 
 import pytest
 
 from fmi3_support import FMI3_ERROR, FMI3_OK, Inst, Library
-from fmi_support import ROOT, Instance, expect_error, extract, fmu_path
+from fmi_support import Instance, build_tree, expect_error, extract, fmu_path, run_build
 
 SPREAD_SPEC = '''
 [model]
@@ -125,14 +122,9 @@ INPUTS = ["u1", "u2", "u3", "u4"]
 @pytest.fixture(scope="module")
 def spread(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The Spread model built from a copy of the layer: (FMI 2.0, FMI 3.0) unpacked."""
-    root = tmp_path_factory.mktemp("spreadtree")
-    shutil.copytree(ROOT / "fmus", root / "fmus", ignore=shutil.ignore_patterns("__pycache__", "*.o", "*.so"))
-    (root / "fmus" / "Spread").mkdir()
-    (root / "fmus" / "Spread" / "variables.toml").write_text(SPREAD_SPEC)
-    (root / "fmus" / "Spread" / "spread_fmu.c").write_text(SPREAD_GLUE)
+    root = build_tree(tmp_path_factory.mktemp("spreadtree"), "Spread", SPREAD_SPEC, "spread_fmu.c", SPREAD_GLUE)
     out = root / "out"
-    res = subprocess.run([sys.executable, str(root / "fmus" / "build.py"), "--out", str(out), "--models", "Spread",
-                          "--native-only"], capture_output=True, text=True, timeout=300)
+    res = run_build(root, "--out", str(out), "--models", "Spread", "--native-only")
     assert res.returncode == 0, res.stderr
     return extract(out / "Spread.fmu", root / "x2"), extract(out / "fmi3" / "Spread.fmu", root / "x3")
 
