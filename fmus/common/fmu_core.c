@@ -236,7 +236,7 @@ static int build_model(fmu_instance *c, const char *fn) {
  * FMU spreads silently.  0 (logged, outputs marked stale so every read reports it) if one is not. */
 int fmu_outputs_finite(fmu_instance *c, const char *fn) {
     const fmu_model_desc *d = c->model->desc;
-    if (c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c))) return 1;
+    if (fmu_outputs_sum_finite(c)) return 1;
     /* element by element, to name the output (or to find them all finite after an overflow) */
     for (size_t i = 0; i < d->n_vars; i++) {
         const fmu_var_info *v = &d->vars[i];

@@ -258,6 +258,11 @@ FMU_HOT double fmu_outputs_sum(const fmu_instance *c) {
     return acc;
 }
 
+/* The common case of fmu_outputs_finite: the sum test alone (0: the outputs must be scanned). */
+FMU_HOT int fmu_outputs_sum_finite(const fmu_instance *c) {
+    return c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c));
+}
+
 /* Outputs current (the state after a step): each vr looked up, checked and copied in one pass.
  * 1 if done; 0 at the first vr the direct table does not hold with this type, value[] then partly
  * written (FMI leaves it undefined after an error), and the general path refuses it by name. */
@@ -347,7 +352,7 @@ FMU_HOT int fmu_do_step_common(fmu_instance *c, const char *fn, double tc, doubl
     c->model->outputs(c->mdata, c->vars, c->time);
     c->dirty = 0;
     /* fmu_outputs_finite's sum, inline: its call only when the sum is not finite */
-    if (!(c->n_out_runs <= FMU_OUT_RUNS && isfinite(fmu_outputs_sum(c))) && !fmu_outputs_finite(c, fn)) {
+    if (!fmu_outputs_sum_finite(c) && !fmu_outputs_finite(c, fn)) {
         c->state = ST_ERROR;
         return -1;
     }
