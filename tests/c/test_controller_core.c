@@ -775,6 +775,16 @@ static void transition(double h, double F[3][3])
 }
 
 /* A controller settled on the set point with the design point's noise (2 cm, 0.1 deg) for 20 s. */
+/* The noise std of the residual's S and B components [N] as the controller's isolation takes
+ * them (README "Isolation"): the noise-only variances of d_hat1,2 turned into the body frame. */
+static void signature_noise(const rov_ctrl *c, double *sd_S, double *sd_B)
+{
+    const double cph = cos(c->zh[2]), sph = sin(c->zh[2]);
+    const double vx = c->X[0][5] * c->par.p1 * c->par.p1, vy = c->X[1][5] * c->par.p1 * c->par.p1;
+    *sd_S = sqrt(cph * cph * vx + sph * sph * vy) / SQ;
+    *sd_B = sqrt(sph * sph * vx + cph * cph * vy) / SQ;
+}
+
 static void noisy_settled(rov_ctrl *c, const rov_ctrl_params *par)
 {
     model m;
@@ -1072,13 +1082,7 @@ static void test_isolation_probe(void)
         rov_ctrl cn;
         double dT[4] = {0.0, 0.0, 0.0, 0.0}, sd_S, sd_B, sd_min, kappa;
         noisy_settled(&cn, &par);
-        {
-            /* as the controller computes them (README "Isolation"), at the settled yaw of 30 deg */
-            const double cph = cos(cn.zh[2]), sph = sin(cn.zh[2]);
-            const double vx = cn.X[0][5] * par.p1 * par.p1, vy = cn.X[1][5] * par.p1 * par.p1;
-            sd_S = sqrt(cph * cph * vx + sph * sph * vy) / SQ;
-            sd_B = sqrt(sph * sph * vx + cph * cph * vy) / SQ;
-        }
+        signature_noise(&cn, &sd_S, &sd_B); /* at the settled yaw of 30 deg */
         sd_min = sd_S < sd_B ? sd_S : sd_B;
         kappa = par.detect_kappa > par.detect_kappa_sigma * cn.sigma_C ? par.detect_kappa
                                                                         : par.detect_kappa_sigma * cn.sigma_C;
@@ -1101,7 +1105,7 @@ static void test_isolation_probe(void)
         model mm;
         unsigned long long rng = 99;
         const double zd[3] = {1.0, 1.0, 0.0};
-        double z[6] = {0, 0, 0, 0, 0, 0}, dT[4] = {0.0, 0.0, 0.0, 0.0}, vx, vy, sd_S, sd_B;
+        double z[6] = {0, 0, 0, 0, 0, 0}, dT[4] = {0.0, 0.0, 0.0, 0.0}, sd_S, sd_B;
         model_nominal(&mm);
         rov_ctrl_init(&cn, &par, 0.0, z, zd);
         for (n = 0; n < 2000; ++n) {
@@ -1110,10 +1114,7 @@ static void test_isolation_probe(void)
             CHECK(rov_ctrl_step(&cn, n * 0.01, 0.01, zm, zd) == 0, "step");
             model_step(&mm, z, cn.T, 0.01);
         }
-        vx = cn.X[0][5] * par.p1 * par.p1;
-        vy = cn.X[1][5] * par.p1 * par.p1;
-        sd_S = sqrt(vx) / SQ; /* S = Tx / cos a, B = Ty / sin a at a yaw of 0 */
-        sd_B = sqrt(vy) / SQ;
+        signature_noise(&cn, &sd_S, &sd_B); /* near a yaw of 0: S ~ x, B ~ y */
         CHECK(par.iso_z * sd_B + 100.0 < par.iso_z * sd_S && par.detect_kappa + 100.0 < par.iso_z * sd_S,
               "noise std of S %g N, B %g N", sd_S, sd_B);
         /* above what alarms and what B needs, below what S needs */
