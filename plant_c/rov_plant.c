@@ -1,6 +1,7 @@
 /*
  * ROV plant of Corradini, Monteriu, Orlando, Pettinari: eq. (1) dynamics, eq. (2) thruster map,
- * faults (11)/(12), command saturation, a fixed-step RK4 integrator and the position sensor.
+ * faults (11)/(12), command saturation, a fixed-step RK4 integrator and the sensor (positions and
+ * velocities).
  * See rov_plant.h.
  *
  * Everything here is reentrant: no globals, no allocation; the only state is the rov_plant struct
@@ -174,12 +175,16 @@ int rov_plant_check_params(const rov_plant_params *par, char *msg, size_t msg_le
         {"fault_value", par->fault_value, 0}, {"fault_tau", par->fault_tau, 0},
         {"h_max", par->h_max, 1},
         {"sensor_sigma_x", par->sensor.sigma[0], 0}, {"sensor_sigma_y", par->sensor.sigma[1], 0},
-        {"sensor_sigma_phi", par->sensor.sigma[2], 0}, {"sensor_bias_x", par->sensor.bias[0], 0},
-        {"sensor_bias_y", par->sensor.bias[1], 0}, {"sensor_bias_phi", par->sensor.bias[2], 0},
+        {"sensor_sigma_phi", par->sensor.sigma[2], 0}, {"sensor_sigma_xdot", par->sensor.sigma[3], 0},
+        {"sensor_sigma_ydot", par->sensor.sigma[4], 0}, {"sensor_sigma_phidot", par->sensor.sigma[5], 0},
+        {"sensor_bias_x", par->sensor.bias[0], 0}, {"sensor_bias_y", par->sensor.bias[1], 0},
+        {"sensor_bias_phi", par->sensor.bias[2], 0}, {"sensor_bias_xdot", par->sensor.bias[3], 0},
+        {"sensor_bias_ydot", par->sensor.bias[4], 0}, {"sensor_bias_phidot", par->sensor.bias[5], 0},
         {"sensor_period", par->sensor.period, 0},
     };
-    static const char *const sigma_names[ROV_SENSOR_NCH] = {"sensor_sigma_x", "sensor_sigma_y",
-                                                            "sensor_sigma_phi"};
+    static const char *const sigma_names[ROV_SENSOR_NCH] = {
+        "sensor_sigma_x", "sensor_sigma_y", "sensor_sigma_phi",
+        "sensor_sigma_xdot", "sensor_sigma_ydot", "sensor_sigma_phidot"};
     size_t i;
 
     if (msg == NULL)
@@ -270,9 +275,12 @@ double rov_sensor_normal(uint64_t seed, uint64_t k, unsigned channel)
     /* The key is a bijection of the seed, so two seeds never share a key.  The inner mix64 is
      * SplitMix64's stream at counter 8k + 2c + j (one word per (k, c, j), never reused); the outer
      * round keyed by the seed makes the streams of two seeds unrelated rather than shifted copies,
-     * which one round with key + counter would give. */
+     * which one round with key + counter would give.  Channels 4..7 (the velocities) use the
+     * counters of channels 0..3 in the upper half of the counter space: 8k + 2c for c >= 4 would
+     * be channel c - 4 of sample k + 1, and a wider stride would change the position channels. */
     const uint64_t key = mix64((seed + 1u) * ROV_SENSOR_GAMMA);
-    const uint64_t ctr = 8u * k + 2u * (uint64_t)channel;
+    const uint64_t bank = (uint64_t)(channel >> 2) << 63;
+    const uint64_t ctr = 8u * k + 2u * (uint64_t)(channel & 3u) + bank;
     const uint64_t w0 = mix64(key + mix64((ctr + 1u) * ROV_SENSOR_GAMMA));
     const uint64_t w1 = mix64(key + mix64((ctr + 2u) * ROV_SENSOR_GAMMA));
     /* 53-bit uniforms; u1 excludes 0 so that the logarithm is finite */

@@ -2,7 +2,8 @@
  * ROV plant: 3-DOF nonlinear dynamics of Corradini, Monteriu, Orlando, Pettinari,
  * "An Actuator Failure Tolerant Robust Control Approach for an Underwater ROV", eq. (1)-(2),
  * with thruster faults (11) abrupt/stuck and (12) incipient, command saturation at T_max and a
- * fixed-step RK4 integrator, and the position sensor (measured x, y, phi = true + bias + noise).
+ * fixed-step RK4 integrator, and the sensor (measured x, y, phi and the world-frame velocities
+ * x_dot, y_dot, phi_dot of a DVL-aided INS = true + bias + noise).
  * Plain C99, no FMI types: the FMI layer in fmus/ binds it.
  *
  * State z = [x, y, phi, x_dot, y_dot, phi_dot] (paper section II-B: z_p = z1..z3, z_v = z4..z6).
@@ -15,7 +16,9 @@
 
 #define ROV_PLANT_NZ 6 /* continuous states */
 #define ROV_PLANT_NT 4 /* thrusters */
-#define ROV_SENSOR_NCH 3 /* measured channels: 0 = x, 1 = y, 2 = phi (z1..z3) */
+/* measured channels: 0 = x, 1 = y, 2 = phi, 3 = x_dot, 4 = y_dot, 5 = phi_dot (z1..z6; channel c
+ * measures z[c]) */
+#define ROV_SENSOR_NCH 6
 
 enum rov_fault_type {
     ROV_FAULT_NONE = 0,
@@ -23,12 +26,15 @@ enum rov_fault_type {
     ROV_FAULT_INCIPIENT = 2 /* eq. (12): from T_j(t_j^-) towards fault_value, time constant fault_tau */
 };
 
-/* Position sensor: measured z_c = z_c + bias_c + sigma_c n(seed, k, c) for channel c.  With every
- * sigma 0 the sensor is off: measured = true + bias, continuously (no sampling).  Otherwise sample k
- * is taken at t_k = t_start + k period and held until t_{k+1}. */
+/* Sensor: measured z_c = z_c + bias_c + sigma_c n(seed, k, c) for channel c = 0..5 (positions and
+ * the world-frame velocities a DVL-aided INS gives).  With every sigma 0 the sensor is off:
+ * measured = true + bias, continuously (no sampling).  Otherwise sample k of every channel is taken
+ * at t_k = t_start + k period and held until t_{k+1}: one sensor, one period, white noise (the
+ * simplification: a real INS velocity has its own rate and coloured error). */
 typedef struct {
-    double sigma[ROV_SENSOR_NCH]; /* standard deviations: x, y [m], phi [rad]; >= 0 */
-    double bias[ROV_SENSOR_NCH];  /* constant offsets: x, y [m], phi [rad] */
+    /* standard deviations: x, y [m], phi [rad], x_dot, y_dot [m/s], phi_dot [rad/s]; >= 0 */
+    double sigma[ROV_SENSOR_NCH];
+    double bias[ROV_SENSOR_NCH];  /* constant offsets, same units */
     double period;                /* sample period [s]; > 0 when the sensor is on */
     /* >= 0: selects the noise sequence.  64 bits so that the struct has no padding: the plant
      * copies its parameters by struct assignment into the model block, which an FMU state
@@ -158,10 +164,14 @@ int rov_sensor_on(const rov_sensor_params *s);
 
 /* Standard normal number for (seed, sample index k, channel c): a PURE function, the same on
  * every call, engine and communication step.  Counter-based: two 64-bit words
- *     w_j = mix64(key + mix64((8 k + 2 c + j + 1) G)),  key = mix64((seed + 1) G),  j = 0, 1,
- * (mix64 = the SplitMix64 finaliser, G = 0x9e3779b97f4a7c15) give u1 = ((w_0 >> 11) + 1) 2^-53
- * in (0, 1] and u2 = (w_1 >> 11) 2^-53 in [0, 1), and n = sqrt(-2 ln u1) cos(2 pi u2) (Box-Muller).
- * |n| <= 8.58.  k < 2^53, c < 4. */
+ *     w_j = mix64(key + mix64((8 k + 2 (c mod 4) + 2^63 floor(c / 4) + j + 1) G)),
+ *     key = mix64((seed + 1) G),  j = 0, 1,
+ * (arithmetic mod 2^64; mix64 = the SplitMix64 finaliser, G = 0x9e3779b97f4a7c15) give
+ * u1 = ((w_0 >> 11) + 1) 2^-53 in (0, 1] and u2 = (w_1 >> 11) 2^-53 in [0, 1), and
+ * n = sqrt(-2 ln u1) cos(2 pi u2) (Box-Muller).  |n| <= 8.58.  k < 2^53, c < 8.
+ * A sample has 8 counters, room for 4 channels: channels 4..7 take the same counters plus 2^63
+ * (above every 8 k + 8 < 2^57), so that channel 4 is not channel 0 of sample k + 1, and channels
+ * 0..3 keep the numbers they had when the sensor had only those. */
 double rov_sensor_normal(uint64_t seed, uint64_t k, unsigned channel);
 
 /* THE sample-index rule, used by Co-Simulation and Model Exchange alike: index of the last sample
@@ -176,7 +186,8 @@ double rov_sensor_index(double t, double t_start, double period, int *on);
 /* Time of sample k: t_start + k period. */
 double rov_sensor_time(double t_start, double period, double k);
 
-/* Measured x, y, phi of m now: the held sample when the sensor is on, otherwise z + bias. */
+/* Measured x, y, phi, x_dot, y_dot, phi_dot of m now: the held sample when the sensor is on,
+ * otherwise z + bias. */
 void rov_plant_measured(const rov_plant *m, double meas[ROV_SENSOR_NCH]);
 
 /* Model Exchange: at an event at time t (states = z(t)) take the sample of index

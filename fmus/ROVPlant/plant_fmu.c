@@ -33,6 +33,12 @@ static void params_of(const ROVPlant_vars *v, rov_plant_params *par) {
     par->sensor.bias[0] = v->sensor_bias_x;
     par->sensor.bias[1] = v->sensor_bias_y;
     par->sensor.bias[2] = v->sensor_bias_phi;
+    par->sensor.sigma[3] = v->sensor_sigma_xdot;
+    par->sensor.sigma[4] = v->sensor_sigma_ydot;
+    par->sensor.sigma[5] = v->sensor_sigma_phidot;
+    par->sensor.bias[3] = v->sensor_bias_xdot;
+    par->sensor.bias[4] = v->sensor_bias_ydot;
+    par->sensor.bias[5] = v->sensor_bias_phidot;
     par->sensor.seed = v->sensor_seed;
     par->sensor.period = v->sensor_period;
 }
@@ -54,9 +60,13 @@ static int plant_init(fmu_ctx *ctx, void *model, const void *vars, double t0, ch
         fmu_log_event(ctx, "fault injection: thruster %d, type %d, at t = %g s, value %g N", v->fault_thruster,
                       v->fault_type, v->fault_time, v->fault_value);
     if (rov_sensor_on(&par.sensor))
-        fmu_log_event(ctx, "sensor: sigma %g m, %g m, %g rad, bias %g m, %g m, %g rad, seed %lld, sampled every %g s from t = %g s",
-                      par.sensor.sigma[0], par.sensor.sigma[1], par.sensor.sigma[2], par.sensor.bias[0],
-                      par.sensor.bias[1], par.sensor.bias[2], (long long)par.sensor.seed, par.sensor.period, t0);
+        fmu_log_event(ctx,
+                      "sensor: sigma %g m, %g m, %g rad, %g m/s, %g m/s, %g rad/s, bias %g m, %g m, %g rad, %g m/s, "
+                      "%g m/s, %g rad/s, seed %lld, sampled every %g s from t = %g s",
+                      par.sensor.sigma[0], par.sensor.sigma[1], par.sensor.sigma[2], par.sensor.sigma[3],
+                      par.sensor.sigma[4], par.sensor.sigma[5], par.sensor.bias[0], par.sensor.bias[1],
+                      par.sensor.bias[2], par.sensor.bias[3], par.sensor.bias[4], par.sensor.bias[5],
+                      (long long)par.sensor.seed, par.sensor.period, t0);
     return 0;
 }
 
@@ -81,6 +91,9 @@ static void plant_outputs(const void *model, void *vars, double t) {
     v->x_meas = meas[0];
     v->y_meas = meas[1];
     v->phi_meas = meas[2];
+    v->xdot_meas = meas[3];
+    v->ydot_meas = meas[4];
+    v->phidot_meas = meas[5];
     v->x = m->z[0];
     v->y = m->z[1];
     v->phi = m->z[2];

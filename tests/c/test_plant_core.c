@@ -728,9 +728,31 @@ static void check_normal_series(uint32_t seed, uint64_t k0, unsigned c, double *
     CHECK(d_ks < sqrt(log(2.0 / 1e-6) / 2.0) * se, "seed %u c %u: KS distance %g", seed, c, d_ks);
 }
 
+/* The generator as rov_plant.h documents it, written again here: for channels 0..3 it is the
+ * formula of the three-channel sensor (counter 8k + 2c + j + 1), which the six-channel one must
+ * reproduce bit for bit; channels 4..7 add 2^63 to the counter. */
+static uint64_t ref_mix64(uint64_t x)
+{
+    x = (x ^ (x >> 30)) * UINT64_C(0xbf58476d1ce4e5b9);
+    x = (x ^ (x >> 27)) * UINT64_C(0x94d049bb133111eb);
+    return x ^ (x >> 31);
+}
+
+static double ref_normal(uint64_t seed, uint64_t k, unsigned c)
+{
+    const uint64_t G = UINT64_C(0x9e3779b97f4a7c15);
+    const uint64_t key = ref_mix64((seed + 1u) * G);
+    const uint64_t base = 8u * k + 2u * (uint64_t)(c % 4u) + (c >= 4u ? UINT64_C(1) << 63 : 0u);
+    const uint64_t w0 = ref_mix64(key + ref_mix64((base + 1u) * G));
+    const uint64_t w1 = ref_mix64(key + ref_mix64((base + 2u) * G));
+    const double u1 = ((double)(w0 >> 11) + 1.0) / 9007199254740992.0;
+    const double u2 = (double)(w1 >> 11) / 9007199254740992.0;
+    return sqrt(-2.0 * log(u1)) * cos(2.0 * 3.14159265358979323846 * u2);
+}
+
 static void test_sensor_generator(void)
 {
-    /* several seeds, the three channels, indices from 0 and from far out: not tuned to one seed */
+    /* several seeds, the six channels, indices from 0 and from far out: not tuned to one seed */
     static const uint32_t seeds[] = {0u, 1u, 2u, 12345u, 2147483647u};
     double *a = malloc(NDRAW * sizeof *a), *b = malloc(NDRAW * sizeof *b);
     const double tol = 5.0 / sqrt((double)NDRAW);
@@ -754,7 +776,10 @@ static void test_sensor_generator(void)
             uint32_t seed_b;
             uint64_t dk;
             unsigned c_b;
-        } pairs[] = {{1u, 1u, 0}, {1u, 0u, 1}, {1u, 0u, 2}, {2u, 0u, 0}, {0u, 0u, 0}, {2u, 1u, 1}};
+        } pairs[] = {{1u, 1u, 0}, {1u, 0u, 1}, {1u, 0u, 2}, {2u, 0u, 0}, {0u, 0u, 0}, {2u, 1u, 1},
+                     /* a velocity channel against x of the same and of the neighbouring samples
+                      * (8k + 2c would make n(k - 1, 4) = n(k, 0)) */
+                     {1u, 0u, 3}, {1u, 0u, 4}, {1u, 0u, 5}, {1u, 1u, 4}, {1u, 1u, 5}};
         size_t p;
         for (p = 0; p < sizeof pairs / sizeof pairs[0]; ++p) {
             for (i = 0; i < NDRAW; ++i) {
@@ -782,6 +807,27 @@ static void test_sensor_generator(void)
         CHECK(isfinite(v) && fabs(v) <= 8.58, "n(3, %d, 1) = %g", i, v);
     }
     CHECK(differ == 1000, "%d of 1000 values coincide with another seed, channel or index", 1000 - differ);
+
+    /* the documented formula; channels 0..2 as before the velocity channels, and no velocity
+     * channel repeats a position channel of any nearby sample */
+    differ = 0;
+    for (i = 0; i < 2000; ++i) {
+        const uint64_t k = i < 1000 ? (uint64_t)i : (UINT64_C(1) << 53) - 1000u + (uint64_t)i;
+        const uint64_t seed = (uint64_t)(i % 7) * UINT64_C(2147483647) / 6u;
+        int d;
+        for (c = 0; c < ROV_SENSOR_NCH; ++c)
+            CHECK(rov_sensor_normal(seed, k, c) == ref_normal(seed, k, c), "n(%llu, %llu, %u) is not the documented one",
+                  (unsigned long long)seed, (unsigned long long)k, c);
+        for (c = 3; c < ROV_SENSOR_NCH; ++c)
+            for (d = -2; d <= 2; ++d) {
+                unsigned c0;
+                if ((d < 0 && k < (uint64_t)-d))
+                    continue;
+                for (c0 = 0; c0 < 3; ++c0)
+                    differ += rov_sensor_normal(seed, k, c) == rov_sensor_normal(seed, k + (uint64_t)(int64_t)d, c0);
+            }
+    }
+    CHECK(differ == 0, "%d velocity values equal a position value of a sample within 2", differ);
     free(a);
     free(b);
 }
@@ -878,6 +924,11 @@ static void test_sensor_sampling(void)
     par.sensor.sigma[1] = 0.05;
     par.sensor.sigma[2] = 0.002;
     par.sensor.bias[1] = 0.3;
+    par.sensor.sigma[3] = 0.01;
+    par.sensor.sigma[4] = 0.003;
+    par.sensor.sigma[5] = 0.001;
+    par.sensor.bias[3] = -0.02;
+    par.sensor.bias[5] = 0.004;
     par.sensor.seed = 42;
     CHECK(rov_plant_check_params(&par, NULL, 0) == 0, "sensor parameters");
 
@@ -910,6 +961,10 @@ static void test_sensor_sampling(void)
     rov_plant_measured(&on, meas);
     CHECK(on.sensor_k == 3.0, "sample at the end of a step: %g", on.sensor_k);
     CHECK_CLOSE(meas[0] - ref.z[0], par.sensor.sigma[0] * rov_sensor_normal(42u, 3u, 0), 1e-15, "sample 3");
+    /* the velocity channels measure z4..z6 of the same instant (ref.z[3] is x_dot(t_3)) */
+    for (c = 3; c < ROV_SENSOR_NCH; ++c)
+        CHECK(fabs((meas[c] - ref.z[c]) - (par.sensor.bias[c] + par.sensor.sigma[c] * ref_normal(42u, 3u, (unsigned)c)))
+                  <= 1e-15, "sample 3 channel %d: %.17g", c, meas[c] - ref.z[c]);
 
     /* steps of 1, 2, 5, 10 ms: the same held values at the same sample instants, bit for bit */
     {
@@ -938,6 +993,58 @@ static void test_sensor_sampling(void)
     }
 }
 
+/* Channels are independent: the velocity sigmas change no position value and the reverse (the
+ * sample instants, hence the trajectory, are the same while any sigma is on). */
+static void test_sensor_channels_independent(void)
+{
+    rov_plant_params pos, both, vel;
+    rov_plant a, b, v;
+    double ma[ROV_SENSOR_NCH], mb[ROV_SENSOR_NCH], mv[ROV_SENSOR_NCH];
+    int k, c, moved = 0;
+    moving_plant(&pos);
+    pos.sensor.sigma[0] = 0.02;
+    pos.sensor.sigma[1] = 0.02;
+    pos.sensor.sigma[2] = 0.002;
+    pos.sensor.seed = 9;
+    both = pos;
+    both.sensor.sigma[3] = 0.01;
+    both.sensor.sigma[4] = 0.01;
+    both.sensor.sigma[5] = 0.003;
+    both.sensor.bias[4] = 0.05;
+    vel = both;
+    vel.sensor.sigma[0] = vel.sensor.sigma[1] = vel.sensor.sigma[2] = 0.0;
+    rov_plant_init(&a, &pos, 0.0);
+    rov_plant_init(&b, &both, 0.0);
+    rov_plant_init(&v, &vel, 0.0);
+    set_thrust(&a);
+    set_thrust(&b);
+    set_thrust(&v);
+    for (k = 0; k < 50; ++k) {
+        rov_plant_step(&a, 0.005);
+        rov_plant_step(&b, 0.005);
+        rov_plant_step(&v, 0.005);
+        rov_plant_measured(&a, ma);
+        rov_plant_measured(&b, mb);
+        rov_plant_measured(&v, mv);
+        for (c = 0; c < 3; ++c) {
+            CHECK(ma[c] == mb[c], "step %d: position channel %d changed by the velocity sigmas", k, c);
+            /* position sigma 0 with the sensor on: the held z(t_k), noise-free (odd steps end on t_k) */
+            if (k % 2 == 1)
+                CHECK(mv[c] == v.z[c], "step %d: noise-free position channel %d = z(t_k)", k, c);
+        }
+        for (c = 3; c < ROV_SENSOR_NCH; ++c) {
+            CHECK(mb[c] == mv[c], "step %d: velocity channel %d changed by the position sigmas", k, c);
+            /* the position-only sensor holds the true velocity of the sample instant */
+            CHECK(fabs((mb[c] - ma[c]) - (both.sensor.bias[c]
+                                          + both.sensor.sigma[c] * ref_normal(9u, (uint64_t)b.sensor_k, (unsigned)c)))
+                      <= 1e-15, "step %d channel %d: noise of sample %g", k, c, b.sensor_k);
+        }
+        moved += ma[3] != mb[3];
+    }
+    CHECK(memcmp(a.z, b.z, sizeof a.z) == 0 && memcmp(a.z, v.z, sizeof a.z) == 0, "the sensor does not touch the dynamics");
+    CHECK(moved == 50, "velocity noise on %d of 50 steps", moved);
+}
+
 static void test_sensor_checks(void)
 {
     rov_plant_params base, par;
@@ -948,6 +1055,17 @@ static void test_sensor_checks(void)
     par = base; par.sensor.sigma[2] = NAN;    expect_rejected(&par, "sensor_sigma_phi = nan must be finite");
     par = base; par.sensor.sigma[0] = INFINITY; expect_rejected(&par, "sensor_sigma_x = inf must be finite");
     par = base; par.sensor.bias[0] = -INFINITY; expect_rejected(&par, "sensor_bias_x = -inf must be finite");
+    par = base; par.sensor.sigma[3] = -1e-3;  expect_rejected(&par, "sensor_sigma_xdot = -0.001 must be >= 0");
+    par = base; par.sensor.sigma[4] = -0.5;   expect_rejected(&par, "sensor_sigma_ydot = -0.5 must be >= 0");
+    par = base; par.sensor.sigma[5] = NAN;    expect_rejected(&par, "sensor_sigma_phidot = nan must be finite");
+    par = base; par.sensor.sigma[4] = INFINITY; expect_rejected(&par, "sensor_sigma_ydot = inf must be finite");
+    par = base; par.sensor.bias[3] = NAN;     expect_rejected(&par, "sensor_bias_xdot = nan must be finite");
+    par = base; par.sensor.bias[4] = INFINITY; expect_rejected(&par, "sensor_bias_ydot = inf must be finite");
+    par = base; par.sensor.bias[5] = -INFINITY; expect_rejected(&par, "sensor_bias_phidot = -inf must be finite");
+    /* a velocity sigma alone turns the sensor on (and makes the period matter) */
+    par = base; par.sensor.sigma[0] = 0.0; par.sensor.sigma[5] = 1e-3; par.sensor.period = 0.0;
+    expect_rejected(&par, "sensor_period = 0 s must be >= 1e-09 s while a sensor_sigma is > 0");
+    CHECK(rov_sensor_on(&par.sensor), "sigma_phidot alone turns the sensor on");
     par = base; par.sensor.seed = -1;         expect_rejected(&par, "sensor_seed = -1 must be >= 0");
     par = base; par.sensor.period = 0.0;      expect_rejected(&par, "sensor_period = 0 s must be >= 1e-09 s");
     par = base; par.sensor.period = -0.01;    expect_rejected(&par, "sensor_period = -0.01 s");
@@ -1205,6 +1323,7 @@ int main(void)
     test_sensor_index();
     test_sensor_off();
     test_sensor_sampling();
+    test_sensor_channels_independent();
     test_sensor_checks();
     test_sensor_substeps();
     test_sensor_model_exchange();
