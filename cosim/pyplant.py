@@ -26,8 +26,9 @@ _PARAMS: dict[str, float | int] = {**NOMINAL, "Vcx": 0.1, "Vcy": 0.1, "d_a": 1.3
                                    "fault_tau": 1.0}
 _INTS = {"fault_thruster", "fault_type"}
 _STATE = ("x", "y", "phi", "x_dot", "y_dot", "phi_dot")
-# No sensor model here: the measured outputs (ROVPlant's x_meas ... with its sensor off) are the true ones.
-_MEASURED = ("x_meas", "y_meas", "phi_meas")
+# No sensor model here: the measured outputs (ROVPlant's x_meas ... phidot_meas with its sensor off) are
+# the true ones, _MEASURED[c] = _STATE[c]: positions, then the world-frame velocities of a DVL-aided INS.
+_MEASURED = ("x_meas", "y_meas", "phi_meas", "xdot_meas", "ydot_meas", "phidot_meas")
 _OUTPUTS = _STATE + _MEASURED + ("T1_actual", "T2_actual", "T3_actual", "T4_actual", "fault_active")
 _INPUTS = ("T1", "T2", "T3", "T4")
 _A = math.pi / 4

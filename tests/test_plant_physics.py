@@ -274,7 +274,7 @@ def fmu_cs_runner(fmu_files: ExtractedFmu) -> PlantRun:
 
 
 class _SensorParams(ctypes.Structure):
-    _fields_ = [("sigma", ctypes.c_double * 3), ("bias", ctypes.c_double * 3), ("period", ctypes.c_double),
+    _fields_ = [("sigma", ctypes.c_double * 6), ("bias", ctypes.c_double * 6), ("period", ctypes.c_double),
                 ("seed", ctypes.c_int64)]
 
 
@@ -291,7 +291,7 @@ class _Params(ctypes.Structure):
 class _Plant(ctypes.Structure):
     _fields_ = [("par", _Params), ("t", ctypes.c_double), ("z", ctypes.c_double * 6),
                 ("T_cmd", ctypes.c_double * 4), ("T_pre", ctypes.c_double), ("t_start", ctypes.c_double),
-                ("sensor_k", ctypes.c_double), ("meas", ctypes.c_double * 3), ("fault_latched", ctypes.c_int)]
+                ("sensor_k", ctypes.c_double), ("meas", ctypes.c_double * 6), ("fault_latched", ctypes.c_int)]
 
 
 def c_core_runner(tmpdir: Path) -> PlantRun:
