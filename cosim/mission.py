@@ -65,7 +65,8 @@ class CurrentChange:
 
 @dataclass(frozen=True)
 class Sensor:
-    """The plant's sensor model settings (ROVPlant sensor_* parameters)."""
+    """The plant's sensor model settings (ROVPlant sensor_* parameters): positions, and the
+    world-frame velocities of a DVL-aided INS (same sample period, white noise of their own)."""
 
     sigma_xy: float = 0.0        # m, on x and on y
     sigma_phi_deg: float = 0.0
@@ -74,13 +75,31 @@ class Sensor:
     bias_phi_deg: float = 0.0
     seed: int = 0
     period: float = 0.01         # s
+    sigma_xydot: float = 0.0     # m/s, on x_dot and on y_dot
+    sigma_phidot_deg: float = 0.0  # deg/s
+    bias_xdot: float = 0.0       # m/s
+    bias_ydot: float = 0.0       # m/s
+    bias_phidot_deg: float = 0.0   # deg/s
+
+    @property
+    def has_velocity(self) -> bool:
+        """Any velocity setting other than 0: only then are the velocity parameters passed, so a
+        position-only [sensor] table still runs with a plant that has no velocity channels."""
+        return any((self.sigma_xydot, self.sigma_phidot_deg, self.bias_xdot, self.bias_ydot, self.bias_phidot_deg))
 
     def parameters(self) -> dict[str, float | int]:
-        return {"sensor_sigma_x": self.sigma_xy, "sensor_sigma_y": self.sigma_xy,
-                "sensor_sigma_phi": math.radians(self.sigma_phi_deg),
-                "sensor_bias_x": self.bias_x, "sensor_bias_y": self.bias_y,
-                "sensor_bias_phi": math.radians(self.bias_phi_deg),
-                "sensor_seed": self.seed, "sensor_period": self.period}
+        out: dict[str, float | int] = {
+            "sensor_sigma_x": self.sigma_xy, "sensor_sigma_y": self.sigma_xy,
+            "sensor_sigma_phi": math.radians(self.sigma_phi_deg),
+            "sensor_bias_x": self.bias_x, "sensor_bias_y": self.bias_y,
+            "sensor_bias_phi": math.radians(self.bias_phi_deg),
+            "sensor_seed": self.seed, "sensor_period": self.period}
+        if self.has_velocity:
+            out.update({"sensor_sigma_xdot": self.sigma_xydot, "sensor_sigma_ydot": self.sigma_xydot,
+                        "sensor_sigma_phidot": math.radians(self.sigma_phidot_deg),
+                        "sensor_bias_xdot": self.bias_xdot, "sensor_bias_ydot": self.bias_ydot,
+                        "sensor_bias_phidot": math.radians(self.bias_phidot_deg)})
+        return out
 
 
 def wrap_pi(a: np.ndarray) -> np.ndarray:

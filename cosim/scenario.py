@@ -178,7 +178,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
                    "yaw_tolerance_deg": _Num, "detection_deadline": _Num},
     "mission": {"position_tolerance": _Num, "yaw_tolerance_deg": _Num},
     "sensor": {"sigma_xy": _Num, "sigma_phi_deg": _Num, "bias_x": _Num, "bias_y": _Num, "bias_phi_deg": _Num,
-               "seed": (int,), "period": _Num},
+               "seed": (int,), "period": _Num, "sigma_xydot": _Num, "sigma_phidot_deg": _Num, "bias_xdot": _Num,
+               "bias_ydot": _Num, "bias_phidot_deg": _Num},
     "plant": {},        # free: FMU variable names, checked against the FMU when it is loaded
     "controller": {},
 }
@@ -425,7 +426,7 @@ def _check_schedule(sc: Scenario, bad: Any) -> None:
 
 
 def _check_sensor(s: Sensor, bad: Any) -> None:
-    for key in ("sigma_xy", "sigma_phi_deg"):
+    for key in ("sigma_xy", "sigma_phi_deg", "sigma_xydot", "sigma_phidot_deg"):
         if not getattr(s, key) >= 0:
             raise bad(f"[sensor] {key} must be >= 0, not {getattr(s, key):g}")
     if not s.period > 0:

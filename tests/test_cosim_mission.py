@@ -78,6 +78,11 @@ bias_y = -0.02
 bias_phi_deg = 0.5
 seed = 7
 period = 0.02
+sigma_xydot = 0.01
+sigma_phidot_deg = 0.2
+bias_xdot = 0.003
+bias_ydot = -0.004
+bias_phidot_deg = -0.05
 """, "m.toml")
     assert [(w.x, w.y, w.phi_deg, w.hold, w.at) for w in sc.waypoints] == [
         (1.0, 1.0, 30.0, 2.0, None), (1.5, 0.5, 0.0, 1.0, None), (0.5, 0.5, 20.0, None, 33.0)]
@@ -90,6 +95,13 @@ period = 0.02
     assert (p["sensor_bias_x"], p["sensor_bias_y"]) == (0.01, -0.02)
     assert p["sensor_bias_phi"] == pytest.approx(math.radians(0.5), rel=1e-15)
     assert (p["sensor_seed"], p["sensor_period"]) == (7, 0.02)
+    assert p["sensor_sigma_xdot"] == p["sensor_sigma_ydot"] == 0.01
+    assert p["sensor_sigma_phidot"] == pytest.approx(math.radians(0.2), rel=1e-15)
+    assert (p["sensor_bias_xdot"], p["sensor_bias_ydot"]) == (0.003, -0.004)
+    assert p["sensor_bias_phidot"] == pytest.approx(math.radians(-0.05), rel=1e-15)
+    # position keys alone pass no velocity parameter (a plant without velocity channels still runs)
+    pos = parse_scenario("[sensor]\nsigma_xy = 0.02\n", "m.toml").parameters({})["plant"]
+    assert pos["sensor_sigma_x"] == 0.02 and not any(k.endswith("dot") for k in pos)
     # the first waypoint is the controller's set point from the start; its nominal current stays
     c = sc.parameters({})["controller"]
     assert (c["x_ref"], c["y_ref"], c["Vcx"], c["Vcy"]) == (1.0, 1.0, 0.1, 0.1)
@@ -138,6 +150,10 @@ WP = "[[waypoint]]\nx = 1.0\ny = 1.0\nphi_deg = 0.0\n"
     ("[sensor]\nsigma_xy = -0.1\n", ["[sensor]", "sigma_xy must be >= 0"]),
     ("[sensor]\nsigma_phi_deg = -1\n", ["[sensor]", "sigma_phi_deg must be >= 0"]),
     ("[sensor]\nperiod = 0\n", ["[sensor]", "period must be > 0"]),
+    ("[sensor]\nsigma_xydot = -0.01\n", ["[sensor]", "sigma_xydot must be >= 0"]),
+    ("[sensor]\nsigma_phidot_deg = -0.5\n", ["[sensor]", "sigma_phidot_deg must be >= 0"]),
+    ("[sensor]\nbias_ydot = nan\n", ["[sensor]", "bias_ydot must be finite"]),
+    ("[sensor]\nbias_phidot_deg = \"1\"\n", ["[sensor]", "bias_phidot_deg must be a number"]),
     ("[sensor]\nseed = -3\n", ["[sensor]", "seed must be a whole number"]),
     ("[sensor]\nseed = 1.5\n", ["[sensor]", "seed must be an integer"]),
     ("[sensor]\nnoise = 1\n", ["[sensor]", "unknown key 'noise'"]),
@@ -193,6 +209,14 @@ def test_sensor_settings_reach_the_plant_or_are_refused(fmus) -> None:
     r = run(fmus, text)
     noise = r[f"{PLANT}.x_meas"] - r[f"{PLANT}.x"]
     assert 0.01 < float(np.std(noise[1:])) < 0.03
+    # the velocity keys reach the velocity channels, and leave x_meas's noise as it was
+    v = run(fmus, text + "sigma_xydot = 0.01\nsigma_phidot_deg = 0.5\nbias_ydot = 0.2\n")
+    assert np.array_equal(v[f"{PLANT}.x_meas"] - v[f"{PLANT}.x"], noise)
+    assert 0.005 < float(np.std((v[f"{PLANT}.xdot_meas"] - v[f"{PLANT}.x_dot"])[1:])) < 0.015
+    assert 0.5 * math.radians(0.5) < float(np.std((v[f"{PLANT}.phidot_meas"] - v[f"{PLANT}.phi_dot"])[1:])) \
+        < 1.5 * math.radians(0.5)
+    dy = (v[f"{PLANT}.ydot_meas"] - v[f"{PLANT}.y_dot"])[1:]  # sigma_xydot is on y_dot too; 5 standard errors:
+    assert abs(float(np.mean(dy)) - 0.2) < 5 * 0.01 / math.sqrt(len(dy))
 
 
 # ---------------------------------------------------------------------------------- missions

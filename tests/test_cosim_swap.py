@@ -48,6 +48,26 @@ def test_python_plant_matches_the_fmu_open_loop(fault_type: int, tol: float) -> 
         assert traj["python"][-1, 5] == -1500.0      # stuck thruster (11)
 
 
+@pytest.mark.skipif(not PLANT.is_file(), reason="build/ROVPlant.fmu not built")
+def test_python_plant_has_the_fmus_measured_outputs() -> None:
+    """Every measured output of the FMU (positions and the velocity channels) exists in the Python
+    plant and, the sensor being off there, equals the true state it measures, as the FMU's does."""
+    with FMUComponent(PLANT, "plant") as fmu:
+        measured = [n for n in fmu.variable_names if n.endswith("_meas")]
+    true = {"x_meas": "x", "y_meas": "y", "phi_meas": "phi", "xdot_meas": "x_dot", "ydot_meas": "y_dot",
+            "phidot_meas": "phi_dot"}
+    assert sorted(measured) == sorted(true)
+    p = PythonPlant()
+    with p:
+        p.setup(0.0, 1.0, {"x_dot0": 0.2, "phi_dot0": -0.1})
+        p.set_value("T1", 800.0)
+        p.exit_initialization()
+        p.stepper()(0.0, 0.05)
+        for m, t in true.items():
+            assert p.causality(m) == "output" and p.get_value(m) == p.get_value(t)
+        assert p.get_value("ydot_meas") != 0.0
+
+
 @pytest.mark.skipif(not CTRL.is_file(), reason="build/ROVController.fmu not built")
 def test_controller_fmu_with_python_plant_meets_paper_figures() -> None:
     sc = load_scenario()
