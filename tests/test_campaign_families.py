@@ -142,6 +142,11 @@ def test_families_are_interleaved_so_a_prefix_covers_them_all() -> None:
     (lambda d: d["conditions"].update(step=[0.007]), "conditions.horizon: 100 s is not a whole number of 0.007 s"),
     (lambda d: d["conditions"].update(noise=[0.02, 0.1]), "conditions.noise: expected a list of"),
     (lambda d: d["conditions"].update(noise=[[0.02, -0.1]]), "conditions.noise: values must be >= 0"),
+    (lambda d: d["conditions"].update(noise=[[0.02, 0.1, 0.01]]), "conditions.noise: a noise level is [sigma_xy"),
+    (lambda d: d["conditions"].update(noise=[[0.02, 0.1, -0.01, 0.2]]),
+     "conditions.noise: values must be finite and >= 0"),
+    (lambda d: d["conditions"].update(noise=[[0.02, 0.1, 0.01, math.inf]]),
+     "conditions.noise: values must be finite and >= 0"),
     (lambda d: d["conditions"].update(current=[0.0, 0.5]), "conditions.current: initial currents up to 0.5"),
     (lambda d: d["conditions"].update(fault_time=[1.0, 200.0]), "conditions.fault_time: the fault window"),
     (lambda d: d["conditions"].update(waypoints=[2.5, 4]), "conditions.waypoints: expected [min, max] whole"),
@@ -157,6 +162,34 @@ def test_invalid_family_campaign_gives_one_line_naming_the_key(edit, message) ->
         parse_campaign(data, "my.toml")
     text = str(info.value)
     assert "\n" not in text and text.startswith("my.toml: ") and message in text, text
+
+
+def test_a_noise_level_may_carry_velocity_noise_and_reaches_the_plant() -> None:
+    """[sigma_xy, sigma_phi, sigma_xydot, sigma_phidot]: the draw carries the velocity sigmas and
+    the run's plant parameters set the velocity channels (deg/s in the file, rad/s in the FMU);
+    a two-number level in the same list draws no velocity noise and passes no velocity parameter.
+    Adding the velocity numbers changes no other draw of the run."""
+    from cosim.campaign.case import family_parameters
+    data = tomllib.loads(SPEC_TEXT)
+    data["conditions"]["noise"] = [[0.02, 0.1, 0.01, 0.2], [0.02, 0.1]]
+    spec = parse_campaign(data, "v.toml")
+    plain = parse_campaign({**data, "conditions": {**data["conditions"], "noise": [[0.02, 0.1], [0.02, 0.1]]}}, "p.toml")
+    seen = set()
+    for i in range(spec.runs):
+        d, p = draw_run(spec, i), draw_run(plain, i)
+        assert replace(d, sigma_xydot=0.0, sigma_phidot_deg=0.0) == p
+        seen.add((d.sigma_xydot, d.sigma_phidot_deg))
+        par = family_parameters(spec, d, plant_has_sensor=True)["plant"]
+        assert par["sensor_sigma_x"] == 0.02 and par["sensor_seed"] == d.sensor_seed
+        if d.sigma_xydot:
+            assert par["sensor_sigma_xdot"] == par["sensor_sigma_ydot"] == 0.01
+            assert par["sensor_sigma_phidot"] == pytest.approx(math.radians(0.2), rel=1e-15)
+            with pytest.raises(RuntimeError, match="no velocity channels"):
+                family_parameters(spec, d, plant_has_sensor=True, plant_has_velocity=False)
+        else:
+            assert not any(k.startswith("sensor_sigma_") and k.endswith("dot") for k in par)
+    assert seen == {(0.01, 0.2), (0.0, 0.0)}
+    assert plain.fingerprint() != spec.fingerprint()
 
 
 def test_conditions_without_families_are_refused() -> None:
@@ -320,6 +353,13 @@ def test_family_statistics_on_hand_built_rows(spec) -> None:
     assert s["by_noise"]["0.05 m / 0.5 deg"]["false_alarms"] == 1 and s["by_noise"]["0 m / 0 deg"]["false_alarms"] == 0
     assert s["by_noise"]["0.05 m / 0.5 deg"]["misisolated_runs"] == [101]
     assert "#### Per noise level" in summary_markdown(s) and "#### Per communication step" not in summary_markdown(s)
+    # a level with velocity noise is a level of its own, named with it; rows without keep their names
+    vel = [dict(r, sigma_xydot=0.01, sigma_phidot_deg=0.2) if r["index"] == 100 else r for r in noisy]
+    sv = summarize(vel)
+    assert list(sv["by_noise"]) == ["0 m / 0 deg", "0.05 m / 0.5 deg", "0.05 m / 0.5 deg + 0.01 m/s / 0.2 deg/s"]
+    assert sv["by_noise"]["0.05 m / 0.5 deg + 0.01 m/s / 0.2 deg/s"]["false_alarm_runs"] == [100]
+    assert sv["families"]["station"]["noise"] == [(0.0, 0.0), (0.05, 0.5), (0.05, 0.5, 0.01, 0.2)]
+    assert "0.05/0.5/0.01/0.2" in summary_markdown(sv)
     json.dumps(summarize(rows))                     # summary.json is plain JSON
 
 

@@ -52,6 +52,8 @@ ROW_FIELDS = [
     "declared_fault_free", "significant", "abrupt", "post_fault_pos_dev", "post_fault_yaw_dev",
     "loss_of_control", "last_pos_err_max", "last_yaw_err_max", "sk_rms_pos", "sk_rms_yaw_deg",
     "saturation_fraction", "reference",
+    # velocity channels of the sensor (a DVL-aided INS; None when the run has no velocity noise)
+    "sigma_xydot", "sigma_phidot_deg",
 ]
 
 
@@ -88,22 +90,31 @@ def parameters_for(spec: CampaignSpec, draw: RunDraw) -> dict[str, dict[str, flo
     return {PLANT: plant, CONTROLLER: ctrl}
 
 
-def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool) -> dict[str, dict[str, float | int]]:
+def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool,
+                      plant_has_velocity: bool | None = None) -> dict[str, dict[str, float | int]]:
     """Start values of a family run: the old-style ones, the set point the run starts with and the
-    sensor model (refused on a plant without one when the run has noise)."""
+    sensor model (refused on a plant without one when the run has noise; velocity noise, refused on
+    a plant without velocity channels, is passed only when the run has some)."""
     from ..system import CONTROLLER, PLANT
     params = parameters_for(spec, draw)
     fam = family_of_draw(spec, draw)
     assert fam is not None
     x_ref, y_ref, phi_ref = draw.waypoints[0].pose if draw.waypoints else (draw.set_point or spec.set_point)
     params[CONTROLLER].update(x_ref=x_ref, y_ref=y_ref, phi_ref=phi_ref)
-    if draw.sigma_xy or draw.sigma_phi_deg:
+    velocity = bool(draw.sigma_xydot or draw.sigma_phidot_deg)
+    if draw.sigma_xy or draw.sigma_phi_deg or velocity:
         if not plant_has_sensor:
             raise RuntimeError(f"the plant FMU has no sensor model (sensor_sigma_x missing): run {draw.index} "
                                f"needs sensor noise {draw.sigma_xy:g} m / {draw.sigma_phi_deg:g} deg")
         params[PLANT].update(sensor_sigma_x=draw.sigma_xy, sensor_sigma_y=draw.sigma_xy,
                              sensor_sigma_phi=math.radians(draw.sigma_phi_deg), sensor_seed=draw.sensor_seed,
                              sensor_period=fam.conditions.sensor_period)
+    if velocity:
+        if not (plant_has_sensor if plant_has_velocity is None else plant_has_velocity):
+            raise RuntimeError(f"the plant FMU has no velocity channels (sensor_sigma_xdot missing): run {draw.index} "
+                               f"needs velocity noise {draw.sigma_xydot:g} m/s / {draw.sigma_phidot_deg:g} deg/s")
+        params[PLANT].update(sensor_sigma_xdot=draw.sigma_xydot, sensor_sigma_ydot=draw.sigma_xydot,
+                             sensor_sigma_phidot=math.radians(draw.sigma_phidot_deg))
     return params
 
 
@@ -123,11 +134,14 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
                   CONTROLLER: CONTROLLER_RECORD + [v for v in CONTROLLER_OPTIONAL if ctrl.has_variable(v)]}
         if draw.sigma_xy or draw.sigma_phi_deg:
             record[PLANT] += [v for v in ("x_meas", "y_meas", "phi_meas") if plant.has_variable(v)]
+        if draw.sigma_xydot or draw.sigma_phidot_deg:
+            record[PLANT] += [v for v in ("xdot_meas", "ydot_meas", "phidot_meas") if plant.has_variable(v)]
         sup = None
         if draw.waypoints or draw.changes:
             sup = MissionSupervisor(draw.waypoints, draw.changes, draw.set_point or spec.set_point,
                                     (draw.Vcx, draw.Vcy), c.position_tolerance, c.yaw_tolerance_deg)
-        params = family_parameters(spec, draw, plant.has_variable("sensor_sigma_x"))
+        params = family_parameters(spec, draw, plant.has_variable("sensor_sigma_x"),
+                                   plant.has_variable("sensor_sigma_xdot"))
         master = Master([plant, ctrl], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], record=record,
                         backend=_backend(task.backend))
         every = max(1, int(round(c.record_interval / draw.step)))
@@ -272,6 +286,8 @@ def reduce_family_run(spec: CampaignSpec, draw: RunDraw, result: Any) -> dict[st
                sigma_phi_deg=draw.sigma_phi_deg, n_waypoints=len(draw.waypoints) or None,
                change_time=ch.time if ch else None, change_ramp=ch.ramp if ch else None,
                Vcx_after=ch.Vcx if ch else None, Vcy_after=ch.Vcy if ch else None)
+    if draw.sigma_xydot or draw.sigma_phidot_deg:
+        row.update(sigma_xydot=draw.sigma_xydot, sigma_phidot_deg=draw.sigma_phidot_deg)
     for k in ("fault_size", "max_pos_dev", "max_yaw_dev", "final_pos_err"):
         row[k] = None    # the old-style definitions (against a fixed set point) do not apply
     t = result.time

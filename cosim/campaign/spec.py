@@ -11,7 +11,8 @@ A campaign with ``[[family]]`` tables is a campaign of *families* instead: stati
 (``station``), waypoint missions (``waypoints``), current steps (``current-step``) and ramps
 (``current-ramp``), each with its number of runs and its share of fault-free runs, drawing the
 conditions of ``[conditions]`` (overridable per family): the communication step and the sensor
-noise level from lists, the initial current, the current change (a step of up to
+noise level from lists (a level is ``[sigma_xy m, sigma_phi deg]``, or with the velocity channels of
+the plant's DVL-aided INS ``[sigma_xy, sigma_phi, sigma_xydot m/s, sigma_phidot deg/s]``), the initial current, the current change (a step of up to
 ``current_step`` to a current of at most ``current_max``), the waypoints (``waypoints`` of them
 within ``radius`` of the origin, random yaw, a hold after each), and the fault time over the whole
 run (``fault_time``, from 1 s, also during moves). The families' runs are interleaved, so the first
@@ -83,7 +84,9 @@ class Conditions:
     horizon: float = 120.0
     settle: float = 40.0                                   # station-keeping error measured from here [s]
     step: tuple[float, ...] = (0.01,)                      # communication steps to draw from [s]
-    noise: tuple[tuple[float, float], ...] = ((0.0, 0.0),)  # (sigma_xy [m], sigma_phi [deg]) to draw from
+    # (sigma_xy [m], sigma_phi [deg]) or (sigma_xy, sigma_phi, sigma_xydot [m/s], sigma_phidot [deg/s]) to
+    # draw from; a level of two numbers has no velocity noise (kept as two: the fingerprint stays)
+    noise: tuple[tuple[float, ...], ...] = ((0.0, 0.0),)
     sensor_period: float = 0.01                            # [s]
     current: tuple[float, float] = (0.0, 0.3)              # |Vc| at the start [m/s]
     current_max: float = 0.3                               # |Vc| after a change [m/s]
@@ -196,6 +199,8 @@ class RunDraw:
     sigma_xy: float = 0.0                  # m
     sigma_phi_deg: float = 0.0
     sensor_seed: int = 0
+    sigma_xydot: float = 0.0               # m/s, on the measured x_dot and y_dot
+    sigma_phidot_deg: float = 0.0          # deg/s
     set_point: tuple[float, float, float] | None = None   # station set point (None: the campaign's)
     waypoints: tuple[Waypoint, ...] = ()
     changes: tuple[CurrentChange, ...] = ()
@@ -280,6 +285,16 @@ class _Checker:
             span = f"[{lo:g}, {hi:g}]" if hi is not None else f">= {lo:g}"
             raise self.fail(key, f"bounds must lie in {span}, got {value!r}")
         return a, b
+
+
+def _noise_level(chk: _Checker, key: str, value: list[Any]) -> tuple[float, ...]:
+    """[sigma_xy, sigma_phi_deg], or with the velocity channels [.., sigma_xydot, sigma_phidot_deg]."""
+    if len(value) == 4:
+        return chk.values(key, value, 0.0)
+    if len(value) != 2:
+        raise chk.fail(key, f"a noise level is [sigma_xy m, sigma_phi deg] or [sigma_xy m, sigma_phi deg, "
+                            f"sigma_xydot m/s, sigma_phidot deg/s], got {value!r}")
+    return chk.interval(key, value, 0.0, allow_equal=True, ordered=False)
 
 
 def parse_campaign(data: dict[str, Any], source: str = "<campaign>") -> CampaignSpec:
@@ -430,8 +445,9 @@ def _conditions(chk: "_Checker", where: str, table: dict[str, Any], base: Condit
             kw[key] = chk.values(k, value if isinstance(value, list) else [value], 0.0, positive=True)
         elif key == "noise":
             if not value or not all(isinstance(v, list) for v in value):
-                raise chk.fail(k, f"expected a list of [sigma_xy m, sigma_phi deg] pairs, got {value!r}")
-            kw[key] = tuple(chk.interval(k, v, 0.0, allow_equal=True, ordered=False) for v in value)
+                raise chk.fail(k, f"expected a list of [sigma_xy m, sigma_phi deg] pairs (or [sigma_xy, sigma_phi, "
+                               f"sigma_xydot m/s, sigma_phidot deg/s]), got {value!r}")
+            kw[key] = tuple(_noise_level(chk, k, v) for v in value)
         elif key in ("current", "current_step", "change_time", "ramp", "hold", "fault_time"):
             kw[key] = chk.interval(k, value, 0.0)
         elif key == "yaw":
@@ -605,7 +621,9 @@ def _draw_family_run(spec: CampaignSpec, index: int) -> RunDraw:
 
     srng = np.random.default_rng(np.random.SeedSequence([spec.seed, index, 1]))
     step = c.step[int(srng.integers(len(c.step)))]
-    sigma_xy, sigma_phi = c.noise[int(srng.integers(len(c.noise)))]
+    level = c.noise[int(srng.integers(len(c.noise)))]
+    sigma_xy, sigma_phi = level[0], level[1]
+    sigma_xydot, sigma_phidot = (level[2], level[3]) if len(level) == 4 else (0.0, 0.0)
     sensor_seed = int(srng.integers(2**31 - 1))
 
     v0 = (speed * math.cos(direction), speed * math.sin(direction))
@@ -625,7 +643,8 @@ def _draw_family_run(spec: CampaignSpec, index: int) -> RunDraw:
                                    _uniform(wrng, c.yaw), hold=_uniform(wrng, c.hold)) for _ in range(n))
 
     common = dict(family=fam.name, kind=fam.kind, step=step, horizon=c.horizon, sigma_xy=sigma_xy,
-                  sigma_phi_deg=sigma_phi, sensor_seed=sensor_seed, set_point=spec.set_point,
+                  sigma_phi_deg=sigma_phi, sensor_seed=sensor_seed, sigma_xydot=sigma_xydot,
+                  sigma_phidot_deg=sigma_phidot, set_point=spec.set_point,
                   waypoints=waypoints, changes=changes)
     if fam.fault_free(k):
         return RunDraw(index, "none", 0, 0, 0.0, 0.0, 1.0, speed, direction, params, **common)  # type: ignore[arg-type]

@@ -149,8 +149,7 @@ def _group(rs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     lost = [r for r in ok if r.get("loss_of_control")]
     return {
         "runs": len(rs), "completed": len(ok), "failed": len(rs) - len(ok),
-        "noise": sorted({(r.get("sigma_xy"), r.get("sigma_phi_deg")) for r in ok
-                         if r.get("sigma_xy") is not None}),
+        "noise": sorted({_noise_level(r) for r in ok if r.get("sigma_xy") is not None}),
         "steps": sorted({r["step"] for r in ok if r.get("step") is not None}),
         "fault_free_runs": len(free),
         "false_alarms": _count(free, "false_alarm"),
@@ -191,15 +190,27 @@ def family_stats(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _noise_level(r: dict[str, Any]) -> tuple[float, ...]:
+    """(sigma_xy, sigma_phi_deg), with (sigma_xydot, sigma_phidot_deg) after them when the run has
+    velocity noise."""
+    pos = (r.get("sigma_xy"), r.get("sigma_phi_deg"))
+    if r.get("sigma_xydot") is None and r.get("sigma_phidot_deg") is None:
+        return pos
+    return (*pos, r.get("sigma_xydot") or 0.0, r.get("sigma_phidot_deg") or 0.0)
+
+
 def _noise_label(r: dict[str, Any]) -> str:
-    return f"{r.get('sigma_xy') or 0:g} m / {r.get('sigma_phi_deg') or 0:g} deg"
+    label = f"{r.get('sigma_xy') or 0:g} m / {r.get('sigma_phi_deg') or 0:g} deg"
+    if r.get("sigma_xydot") is None and r.get("sigma_phidot_deg") is None:
+        return label
+    return label + f" + {r.get('sigma_xydot') or 0:g} m/s / {r.get('sigma_phidot_deg') or 0:g} deg/s"
 
 
 def dimension_stats(rows: Sequence[dict[str, Any]], dimension: str) -> dict[str, dict[str, Any]]:
     """The family figures grouped by a drawn dimension instead: ``noise`` (sigma_xy / sigma_phi)
     or ``step`` (the communication step), over all families."""
     key = _noise_label if dimension == "noise" else (lambda r: f"{r.get('step') or 0:g} s")
-    order = sorted({key(r) for r in rows if r.get("family")}, key=lambda k: float(k.split()[0]))
+    order = sorted({key(r) for r in rows if r.get("family")}, key=lambda k: (float(k.split()[0]), k))
     return {k: _group([r for r in rows if r.get("family") and key(r) == k]) for k in order}
 
 
@@ -231,7 +242,7 @@ def families_markdown(fams: dict[str, dict[str, Any]], title: str = "Per family"
               "|---|---|---|---|---|---|"]
     for name, g in fams.items():
         sm = g["small_faults"]
-        noise = ", ".join(f"{a:g}/{b:g}" for a, b in g["noise"]) or "-"
+        noise = ", ".join("/".join(f"{v:g}" for v in level) for level in g["noise"]) or "-"
         lines.append(
             f"| {'**all**' if name == 'all' else name} | {noise} | {', '.join(f'{h:g}' for h in g['steps'])} | "
             f"{_m(g['sk_rms_pos_m']['max'])} m / {_m(g['sk_rms_yaw_deg']['max'])} deg | "
