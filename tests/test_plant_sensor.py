@@ -157,7 +157,7 @@ def test_any_other_step_holds_the_last_sample_at_or_before_its_end(unzipped: Pat
     """3 ms (the step from 9 to 12 ms is split at t_1 = 10 ms), 20 and 25 ms (longer than the
     period, split at every instant inside): at every communication point t the output is sample
     floor(t / period), the value the 10 ms run shows at that instant, equal to rounding (the
-    sub-step grid is the same, the segment arithmetic not: measured <= 4.4e-16)."""
+    sub-step grid is the same, the segment arithmetic not: measured <= 5.6e-16 on all six channels)."""
     ref = run_cs(unzipped, 0.01, 1.0, **NOISE)
     inst = Instance(unzipped)
     try:
