@@ -104,6 +104,7 @@ void rov_ctrl_default_params(rov_ctrl_params *par)
     par->sigma_floor[0] = 1e-6;
     par->sigma_floor[1] = 1e-6;
     par->sigma_floor[2] = 1e-7;
+    par->sigma_vel[0] = par->sigma_vel[1] = par->sigma_vel[2] = 0.0; /* position-only by default */
     par->noise_memory = 5.0;
     par->h_obs_max = 1e-3;
     par->h_comm_max = 0.025;
@@ -184,6 +185,8 @@ int rov_ctrl_check_params(const rov_ctrl_params *par, char *msg, size_t msg_len)
         {"sigma_design1", par->sigma_design[0], PAR_NONNEG},
         {"sigma_design2", par->sigma_design[1], PAR_NONNEG},
         {"sigma_design3", par->sigma_design[2], PAR_NONNEG},
+        {"sigma_vel1", par->sigma_vel[0], PAR_NONNEG}, {"sigma_vel2", par->sigma_vel[1], PAR_NONNEG},
+        {"sigma_vel3", par->sigma_vel[2], PAR_NONNEG},
         {"t_arm", par->t_arm, PAR_NONNEG},
         {"detect_kappa_sigma", par->detect_kappa_sigma, PAR_NONNEG},
         {"t_rearm", par->t_rearm, PAR_NONNEG},
@@ -629,6 +632,45 @@ static void correct_axis(rov_ctrl *c, int i, double nu, double R)
     X[3] += K[1] * K[1] * R;
     X[4] += K[1] * K[2] * R;
     X[5] += K[2] * K[2] * R;
+}
+
+/* Measurement update of axis i with a measured velocity: H = [0 1 0], innovation nu = v - xi of
+ * the estimate the position update left, noise variance R.  A velocity sample ties the filter's
+ * velocity to the vehicle's directly, so an acceleration step shows in it linearly in time instead
+ * of quadratically through the position: the disturbance estimate follows a fault some ten times
+ * sooner at 2 cm (README "Velocity aiding"). */
+static void correct_axis_vel(rov_ctrl *c, int i, double nu, double R)
+{
+    double *P = c->P[i], *X = c->X[i];
+    const double S = P[3] + R;
+    const double K[3] = {P[1] / S, P[3] / S, P[4] / S};
+    const double k1 = 1.0 - K[1];
+    double m00, m01, m02, m11, m12, m21, m22;
+    c->zh[i] += K[0] * nu;
+    c->xi[i] += K[1] * nu;
+    c->d_hat[i] += K[2] * nu;
+    /* P - K S K^T */
+    P[0] -= K[0] * K[0] * S;
+    P[1] -= K[0] * K[1] * S;
+    P[2] -= K[0] * K[2] * S;
+    P[3] -= K[1] * K[1] * S;
+    P[4] -= K[1] * K[2] * S;
+    P[5] -= K[2] * K[2] * S;
+    /* Joseph form for the noise-only part, A X A^T + K R K^T with A = I - K H: the rows of
+     * M = A X are X_r - K_r X_1, and (M A^T)_rq = M_rq - K_q M_r1 */
+    m00 = X[0] - K[0] * X[1];
+    m01 = X[1] - K[0] * X[3];
+    m02 = X[2] - K[0] * X[4];
+    m11 = k1 * X[3];
+    m12 = k1 * X[4];
+    m21 = X[4] - K[2] * X[3];
+    m22 = X[5] - K[2] * X[4];
+    X[0] = m00 - K[0] * m01 + K[0] * K[0] * R;
+    X[1] = k1 * m01 + K[0] * K[1] * R;
+    X[2] = m02 - K[2] * m01 + K[0] * K[2] * R;
+    X[3] = k1 * m11 + K[1] * K[1] * R;
+    X[4] = m12 - K[2] * m11 + K[1] * K[2] * R;
+    X[5] = m22 - K[2] * m21 + K[2] * K[2] * R;
 }
 
 double rov_ctrl_sigma(const rov_ctrl *c, int i)
@@ -1130,6 +1172,7 @@ static int all_finite(const double *v, int n)
     EACH(&(c)->t, 1) EACH(&(c)->t0, 1) EACH((c)->zh, 3) EACH((c)->xi, 3) EACH((c)->d_hat, 3)       \
     EACH((c)->d_ctrl, 3) EACH((c)->zh_pred, 3) EACH((c)->xi_pred, 3) EACH(&(c)->P[0][0], 18)       \
     EACH(&(c)->X[0][0], 18) EACH((c)->R_hat, 3) EACH((c)->z_last, 3) EACH((c)->z_prev, 3)          \
+    EACH((c)->v_last, 3)                                                                           \
     EACH(&(c)->n_samples, 1) EACH(&(c)->t_sample, 1) EACH(&(c)->ref_t0, 1) EACH(&(c)->ref_T, 1)    \
     EACH(&(c)->ref_c[0][0], 18) EACH((c)->zd_target, 3) EACH((c)->zd_in, 3) EACH((c)->z_d, 3)      \
     EACH((c)->zd_dot, 3) EACH((c)->zd_ddot, 3) EACH((c)->s, 3) EACH((c)->width_eff, 3)             \
@@ -1229,6 +1272,12 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
 
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3])
 {
+    return rov_ctrl_step_v(c, t, h, zp, NULL, zd);
+}
+
+int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const double vp[3],
+                    const double zd[3])
+{
     /* The step works in place on a copy of what it may change, everything after the parameters
      * (a step never changes those), kept to be put back: a non-finite result leaves c as it was. */
     unsigned char saved[sizeof(rov_ctrl) - offsetof(rov_ctrl, t)];
@@ -1239,6 +1288,10 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
 
     if (!(isfinite(t) && isfinite(h) && h > 0.0) || !all_finite(zp, 3) || !all_finite(zd, 3))
         return -1;
+    if (vp != NULL)
+        for (i = 0; i < 3; ++i)
+            if (c->par.sigma_vel[i] > 0.0 && !isfinite(vp[i]))
+                return -1;
     if (h > c->par.h_comm_max * (1.0 + ROV_NSUB_SLACK))
         return -2;
     memcpy(saved, (unsigned char *)c + offsetof(rov_ctrl, t), sizeof saved);
@@ -1250,7 +1303,7 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
          * unless it stays the same for longer than any sensor's period (a noise-free
          * measurement of a vehicle at rest can repeat to the bit) */
         for (i = 0; i < 3; ++i)
-            if (zp[i] != c->z_last[i])
+            if (zp[i] != c->z_last[i] || (vp != NULL && c->par.sigma_vel[i] > 0.0 && vp[i] != c->v_last[i]))
                 fresh = 1;
         if (t - c->t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
             fresh = 1;
@@ -1263,6 +1316,13 @@ int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const dou
             const double R = sigma * sigma;
             const double nu = i < 2 ? zp[i] - c->zh_pred[i] : wrap_pi(zp[i] - c->zh_pred[i]);
             correct_axis(c, i, nu, R);
+            if (vp != NULL && c->par.sigma_vel[i] > 0.0) {
+                /* the velocity of the same sample, after its position (sequential updates of
+                 * independent noises are the joint update) */
+                const double sv = c->par.sigma_vel[i];
+                correct_axis_vel(c, i, vp[i] - c->xi[i], sv * sv);
+                c->v_last[i] = vp[i];
+            }
         }
     } else {
         for (i = 0; i < 3; ++i) {

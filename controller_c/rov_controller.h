@@ -24,7 +24,8 @@
  * Sampled-data semantics: rov_ctrl_step(c, t, h, zp, zd) receives the positions measured at t,
  * corrects the filter with them (if they are a new sample), computes the command from the
  * corrected estimates (available in c->T at once, to be held by the plant over [t, t+h]), then
- * predicts the filter to t+h under that held command.
+ * predicts the filter to t+h under that held command.  rov_ctrl_step_v also takes the velocity
+ * measured at t, which corrects the axes whose sigma_vel is > 0.
  */
 #ifndef ROV_CONTROLLER_H
 #define ROV_CONTROLLER_H
@@ -52,6 +53,8 @@ typedef struct {
     double sigma_design[3]; /* measurement noise std assumed until the samples tell (the design
                                point) [m, m, rad] */
     double sigma_floor[3]; /* least measurement noise std the filter assumes [m, m, rad] */
+    double sigma_vel[3];   /* noise std of the measured velocity [m/s, m/s, rad/s] (a DVL-aided
+                            * INS, a gyro); 0: the axis has no velocity measurement (the default) */
     double noise_memory;   /* time the noise estimate averages over [s] */
     double h_obs_max;  /* largest prediction sub-step inside a communication step [s] */
     double h_comm_max; /* largest communication step accepted [s] */
@@ -99,6 +102,7 @@ typedef struct {
     double P[3][6], X[3][6];
     double R_hat[3];      /* estimated measurement noise variance [m^2, m^2, rad^2] */
     double z_last[3], z_prev[3]; /* the last two new samples (second differences) */
+    double v_last[3];     /* the velocity of the last new sample (0 where none is measured) */
     double n_samples;     /* new samples seen */
     double t_sample;      /* time of the last one */
 
@@ -176,6 +180,12 @@ int rov_ctrl_init_checked(rov_ctrl *c, const rov_ctrl_params *par, double t0, co
  * [x, y, phi] at t, zd = set point [x_ref, y_ref, phi_ref]. 0 on success, -1 if an input or the
  * result is not finite, -2 if h exceeds par.h_comm_max (the state is then left as it was). */
 int rov_ctrl_step(rov_ctrl *c, double t, double h, const double zp[3], const double zd[3]);
+
+/* rov_ctrl_step with the velocity measured at t, vp = [xdot, ydot, phidot] (world frame), used on
+ * the axes whose sigma_vel is > 0; vp NULL is rov_ctrl_step.  Same returns; a non-finite vp is an
+ * input error (-1) only on an axis that uses it. */
+int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const double vp[3],
+                    const double zd[3]);
 
 /* The generalised force [Tx, Ty, Mz] of thrusts T at yaw phi: eq. (2). */
 void rov_ctrl_thrust_map(double phi, const double T[ROV_CTRL_NT], double d_a, double F[3]);

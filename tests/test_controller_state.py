@@ -22,14 +22,14 @@ from test_controller_defaults import _DOUBLES
 MODEL = "ROVController"
 H = 0.01
 
-# Layout of the controller block (controller_fmu.c ctrl_model = rov_ctrl, then zp[3], zd[3]):
+# Layout of the controller block (controller_fmu.c ctrl_model = rov_ctrl, then zp[3], zd[3], vp[3]):
 # rov_ctrl starts with rov_ctrl_params (the doubles of test_controller_defaults._DOUBLES, T_redundant
 # the last, then the ints redundant_thruster, fdi_enabled, reconfig_enabled, reserved) and ends
 # with 8 ints.
 PAR_H_OBS_MAX = _DOUBLES.index("h_obs_max") * 8
 PAR_T_REDUNDANT = _DOUBLES.index("T_redundant") * 8
 PAR_REDUNDANT_THRUSTER = len(_DOUBLES) * 8
-INTS_FROM_END = 48 + 8 * 4
+INTS_FROM_END = 72 + 8 * 4
 INT_NAMES = ("started", "armed", "fault_detected", "fault_thruster", "n_iso", "reconfigured", "n_alarms",
              "n_unexplained")
 
@@ -89,8 +89,8 @@ def _serialized(inst: Instance) -> StateBytes:
     inst.fmu.freeFMUstate(state)
     s = StateBytes(data)
     # the layout this test assumes, checked on the real block
-    assert struct.unpack_from("<6d", s.b, s.model_off + s.model_size - 48) == pytest.approx(
-        (0.2, -0.1, 0.05, 1.0, 1.0, math.radians(30.0)))
+    assert struct.unpack_from("<9d", s.b, s.model_off + s.model_size - 72) == pytest.approx(
+        (0.2, -0.1, 0.05, 1.0, 1.0, math.radians(30.0), 0.0, 0.0, 0.0))
     assert s.get_int("started") == 1 and s.get_int("fault_thruster") == 0 and s.get_int("n_alarms") == 0
     assert s.get_par(PAR_T_REDUNDANT, "<d") == 500.0 and s.get_par(PAR_REDUNDANT_THRUSTER, "<i") == 1
     assert s.get_par(PAR_H_OBS_MAX, "<d") == 1e-3

@@ -17,6 +17,7 @@ typedef struct {
     rov_ctrl c;
     double zp[3]; /* inputs x, y, phi */
     double zd[3]; /* inputs x_ref, y_ref, phi_ref */
+    double vp[3]; /* inputs xdot, ydot, phidot (used where sigma_vel > 0) */
 } ctrl_model;
 
 static void params_of(const ROVController_vars *v, rov_ctrl_params *par) {
@@ -46,6 +47,9 @@ static void params_of(const ROVController_vars *v, rov_ctrl_params *par) {
     par->sigma_floor[0] = v->sigma_floor1;
     par->sigma_floor[1] = v->sigma_floor2;
     par->sigma_floor[2] = v->sigma_floor3;
+    par->sigma_vel[0] = v->sigma_vel1;
+    par->sigma_vel[1] = v->sigma_vel2;
+    par->sigma_vel[2] = v->sigma_vel3;
     par->noise_memory = v->noise_memory;
     par->h_obs_max = v->h_obs_max;
     par->h_comm_max = v->h_comm_max;
@@ -84,12 +88,15 @@ static void read_inputs(ctrl_model *m, const ROVController_vars *v) {
     m->zd[0] = v->x_ref;
     m->zd[1] = v->y_ref;
     m->zd[2] = v->phi_ref;
+    m->vp[0] = v->xdot;
+    m->vp[1] = v->ydot;
+    m->vp[2] = v->phidot;
 }
 
 static int inputs_finite(const ctrl_model *m, char *msg, size_t msg_len) {
-    static const char *const names[6] = {"x", "y", "phi", "x_ref", "y_ref", "phi_ref"};
-    for (int i = 0; i < 6; i++) {
-        const double v = i < 3 ? m->zp[i] : m->zd[i - 3];
+    static const char *const names[9] = {"x", "y", "phi", "x_ref", "y_ref", "phi_ref", "xdot", "ydot", "phidot"};
+    for (int i = 0; i < 9; i++) {
+        const double v = i < 3 ? m->zp[i] : i < 6 ? m->zd[i - 3] : m->vp[i - 6];
         if (!isfinite(v)) {
             snprintf(msg, msg_len, "input %s = %g is not finite", names[i], v);
             return -1;
@@ -193,7 +200,7 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
         const rov_ctrl_params par = m->c.par;
         if (rov_ctrl_init_checked(&probe, &par, m->c.t, m->zp, m->zd, msg, msg_len) != 0) return -1;
     }
-    const int rc = rov_ctrl_step(&m->c, t, h, m->zp, m->zd);
+    const int rc = rov_ctrl_step_v(&m->c, t, h, m->zp, m->vp, m->zd);
     if (rc == -2) {
         snprintf(msg, msg_len, "communicationStepSize %g s exceeds h_comm_max = %g s: the filter, the "
                  "detection and the boundary layer are verified for sampled operation up to h_comm_max "
