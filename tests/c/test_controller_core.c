@@ -1427,6 +1427,103 @@ static void test_huge_inputs(void)
     }
 }
 
+
+/* Velocity aiding (rov_ctrl_step_v): ignored where sigma_vel is 0 (bit for bit, whatever the input),
+ * checked where it is used; with a DVL-grade velocity (3 cm/s) and a gyro (0.1 deg/s) at 2 cm the
+ * filter's velocity error is what its covariance claims and several times smaller than position-only,
+ * and a stuck thruster is detected and isolated within a fraction of the position-only delays. */
+static void velocity_run(const rov_ctrl_params *par, int aided, double *t_det, double *t_iso, int *thr,
+                         double *dev, double *verr2, double *vvar)
+{
+    const double zd[3] = {1.0, 1.0, M_PI / 6}, h = 0.01, sxy = 0.02, sphi = 0.1 * M_PI / 180.0;
+    const double sv = 0.03, sr = 0.1 * M_PI / 180.0;
+    unsigned long long rng = 424242u;
+    rov_ctrl c;
+    model m;
+    double z[6] = {0, 0, 0, 0, 0, 0};
+    long n, nn = 0;
+    model_nominal(&m);
+    rov_ctrl_init(&c, par, 0.0, z, zd);
+    *dev = *verr2 = *vvar = 0.0;
+    for (n = 0; n < 4500; ++n) {
+        const double t = n * h;
+        double zm[3], vm[3];
+        if (n == 3000) {
+            m.stuck = 2;
+            m.T_stuck = 2000.0;
+        }
+        zm[0] = z[0] + sxy * test_normal(&rng);
+        zm[1] = z[1] + sxy * test_normal(&rng);
+        zm[2] = z[2] + sphi * test_normal(&rng);
+        vm[0] = z[3] + sv * test_normal(&rng);
+        vm[1] = z[4] + sv * test_normal(&rng);
+        vm[2] = z[5] + sr * test_normal(&rng);
+        CHECK(rov_ctrl_step_v(&c, t, h, zm, aided ? vm : NULL, zd) == 0, "step at t = %g", t);
+        if (n >= 2000 && n < 3000) {
+            *verr2 += (z[3] - c.xi[0]) * (z[3] - c.xi[0]);
+            *vvar += c.P[0][3];
+            nn++;
+        }
+        model_step(&m, z, c.T, h);
+        if (n >= 3000 && hypot(z[0] - zd[0], z[1] - zd[1]) > *dev)
+            *dev = hypot(z[0] - zd[0], z[1] - zd[1]);
+    }
+    *verr2 /= (double)nn;
+    *vvar /= (double)nn;
+    *t_det = c.t_detect - 30.0;
+    *t_iso = c.t_isolate - 30.0;
+    *thr = c.fault_thruster;
+}
+
+static void test_velocity_aiding(void)
+{
+    rov_ctrl_params par;
+    rov_ctrl a, b;
+    const double zd[3] = {1.0, 1.0, M_PI / 6}, zp[3] = {0.9, 1.1, 0.5};
+    const double junk[3] = {5.0, -7.0, 2.0}, nan3[3] = {NAN, NAN, NAN};
+    double td0, ti0, dev0, ve0, vv0, td1, ti1, dev1, ve1, vv1;
+    int thr0, thr1, k;
+    rov_ctrl_default_params(&par);
+    CHECK(par.sigma_vel[0] == 0.0 && par.sigma_vel[1] == 0.0 && par.sigma_vel[2] == 0.0,
+          "velocity aiding on by default");
+    /* not measured: the velocity input changes nothing, and a NaN there is no error */
+    rov_ctrl_init(&a, &par, 0.0, zp, zd);
+    rov_ctrl_init(&b, &par, 0.0, zp, zd);
+    for (k = 0; k < 50; ++k) {
+        CHECK(rov_ctrl_step(&a, 0.01 * k, 0.01, zp, zd) == 0, "step");
+        CHECK(rov_ctrl_step_v(&b, 0.01 * k, 0.01, zp, k % 2 ? junk : nan3, zd) == 0, "step_v");
+    }
+    CHECK(memcmp(&a, &b, sizeof a) == 0, "an unused velocity input changed the controller");
+    /* measured on one axis: a NaN there is refused and leaves the state as it was */
+    par.sigma_vel[1] = 0.03;
+    CHECK(rov_ctrl_check_params(&par, NULL, 0) == 0, "sigma_vel2 = 0.03 refused");
+    rov_ctrl_init(&b, &par, 0.0, zp, zd);
+    CHECK(rov_ctrl_step_v(&b, 0.0, 0.01, zp, junk, zd) == 0, "first step_v");
+    a = b;
+    {
+        const double v_bad[3] = {0.0, NAN, 0.0};
+        CHECK(rov_ctrl_step_v(&b, 0.01, 0.01, zp, v_bad, zd) == -1, "NaN on a measured axis accepted");
+        CHECK(memcmp(&a, &b, sizeof a) == 0, "state changed by a refused step_v");
+    }
+    par.sigma_vel[1] = -1.0;
+    CHECK(rov_ctrl_check_params(&par, NULL, 0) != 0, "sigma_vel2 = -1 accepted");
+    /* the same noisy run and fault, position-only and aided */
+    rov_ctrl_default_params(&par);
+    velocity_run(&par, 0, &td0, &ti0, &thr0, &dev0, &ve0, &vv0);
+    par.sigma_vel[0] = par.sigma_vel[1] = 0.03;
+    par.sigma_vel[2] = 0.1 * M_PI / 180.0;
+    velocity_run(&par, 1, &td1, &ti1, &thr1, &dev1, &ve1, &vv1);
+    CHECK(ve1 < 2.0 * vv1 && ve1 > 0.25 * vv1, "aided: velocity error variance %g, filter's %g", ve1, vv1);
+    CHECK(ve1 < 0.25 * ve0, "aided velocity error variance %g not under a quarter of position-only %g", ve1, ve0);
+    CHECK(thr0 == 2 && thr1 == 2, "isolated T%d position-only, T%d aided (T2 stuck)", thr0, thr1);
+    CHECK(td1 > 0.0 && td1 < 0.1 && ti1 < 0.3 && ti1 < 0.7 * ti0,
+          "aided: detected %g s, isolated %g s after the fault (position-only %g, %g)", td1, ti1, td0, ti0);
+    CHECK(dev1 < 0.1 && dev1 < 0.5 * dev0, "aided: post-fault deviation %g m (position-only %g m)", dev1, dev0);
+    fprintf(stderr, "velocity aiding: detect %.3f/%.3f s, isolate %.3f/%.3f s, deviation %.3f/%.3f m, "
+            "velocity error var %.3g/%.3g (filter %.3g) position-only/aided\n", td0, td1, ti0, ti1, dev0, dev1,
+            ve0, ve1, vv1);
+}
+
 int main(int argc, char **argv)
 {
     const int quick = argc > 1 && strcmp(argv[1], "quick") == 0;
@@ -1453,6 +1550,7 @@ int main(int argc, char **argv)
     test_reference();
     test_saturation_direction();
     test_noise_glitch();
+    test_velocity_aiding();
     if (!quick)
         test_kalman();
     return check_summary();
