@@ -22,7 +22,7 @@ from .locate import find_fmus
 from .master import Master, RunResult
 from .results import summarize, write_csv_rows, write_summary
 from .scenario import Scenario
-from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+from .system import CONTROLLER, PLANT, rov_connections
 
 __all__ = ["simulate", "write_outputs", "resolve_fmus", "with_step", "Outputs", "DEFAULT_STEP"]
 
@@ -113,7 +113,9 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
                                              f"scenario's perturbation applies to")
             nominal[k] = float(v)
         params = scenario.parameters(nominal)
-        master = Master([c, p], ROV_CONNECTIONS, exchange=scenario.exchange,  # type: ignore[arg-type]
+        comps = {PLANT: p, CONTROLLER: c}
+        conns = rov_connections(lambda inst, var: comps[inst].has_variable(var))
+        master = Master([c, p], conns, exchange=scenario.exchange,  # type: ignore[arg-type]
                         order=[CONTROLLER, PLANT], record=record, backend=backend)
         log.info("running %s: %g..%g s, step %g s, %s (order %s)", scenario.name, scenario.start, scenario.stop,
                  step, scenario.exchange, ", ".join(master.order))

@@ -35,7 +35,7 @@ from fmpy.model_description import read_model_description
 
 from .errors import SystemDescriptionError
 from .scenario import Scenario
-from .system import CONTROLLER, PLANT, ROV_CONNECTIONS, ComponentSpec, Connection, SystemSpec
+from .system import CONTROLLER, PLANT, ComponentSpec, Connection, SystemSpec, rov_connections
 
 __all__ = ["write_ssp", "read_ssp", "open_ssp", "pack_rov_ssp", "fmpy_parameter_set", "check_connectors", "SSD_NAME",
            "NS"]
@@ -337,8 +337,11 @@ def pack_rov_ssp(plant: str | Path, controller: str | Path, out: str | Path, sce
         md = read_model_description(str(controller), validate=False)
         step = float(md.defaultExperiment.stepSize) if md.defaultExperiment and md.defaultExperiment.stepSize else 0.01
     params = rov_parameters(scenario, plant)
+    names = {inst: {v.name for v in read_model_description(str(f), validate=False).modelVariables}
+             for inst, f in ((PLANT, plant), (CONTROLLER, controller))}
     spec = SystemSpec([ComponentSpec(PLANT, plant, params[PLANT]), ComponentSpec(CONTROLLER, controller, params[CONTROLLER])],
-                      list(ROV_CONNECTIONS), step_size=float(step), start_time=scenario.start, stop_time=scenario.stop)
+                      rov_connections(lambda inst, var: var in names[inst]), step_size=float(step),
+                      start_time=scenario.start, stop_time=scenario.stop)
     if not math.isfinite(spec.step_size or math.nan):
         raise SystemDescriptionError("step size must be finite")
     return write_ssp(spec, out, external_ssv=external_ssv)

@@ -6,12 +6,14 @@ ROV loop's instance names and connections (DESIGN §4) are defined here once.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SystemDescriptionError
 
-__all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "MEASURED", "ROV_CONNECTIONS"]
+__all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "MEASURED", "ROV_CONNECTIONS",
+           "MEASURED_VELOCITY", "VELOCITY_CONNECTIONS", "rov_connections"]
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -63,3 +65,16 @@ ROV_CONNECTIONS: list[Connection] = (
     [Connection(PLANT, MEASURED[v], CONTROLLER, v) for v in ("x", "y", "phi")]
     + [Connection(CONTROLLER, f"T{j}", PLANT, f"T{j}") for j in range(1, 5)]
 )
+# Velocity aiding (issue 9): the plant's measured velocities (a DVL-aided INS and a gyro) to the
+# controller's velocity inputs, which it uses where its sigma_vel is > 0.  Connected where both
+# FMUs have them: a plant or controller of another toolchain without them runs position-only.
+MEASURED_VELOCITY = {"xdot": "xdot_meas", "ydot": "ydot_meas", "phidot": "phidot_meas"}
+VELOCITY_CONNECTIONS: list[Connection] = [Connection(PLANT, MEASURED_VELOCITY[v], CONTROLLER, v)
+                                          for v in ("xdot", "ydot", "phidot")]
+
+
+def rov_connections(has_variable: Callable[[str, str], bool]) -> list[Connection]:
+    """ROV_CONNECTIONS and the VELOCITY_CONNECTIONS whose two ends exist; ``has_variable(instance,
+    name)`` answers for the FMUs at hand."""
+    return list(ROV_CONNECTIONS) + [c for c in VELOCITY_CONNECTIONS
+                                    if has_variable(c.src, c.src_var) and has_variable(c.dst, c.dst_var)]

@@ -111,7 +111,7 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
     from ..fmu import FMUComponent
     from ..master import Master
     from ..mission import MissionSupervisor
-    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..system import CONTROLLER, PLANT, rov_connections
 
     spec = task.spec
     fam = family_of_draw(spec, draw)
@@ -128,7 +128,9 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
             sup = MissionSupervisor(draw.waypoints, draw.changes, draw.set_point or spec.set_point,
                                     (draw.Vcx, draw.Vcy), c.position_tolerance, c.yaw_tolerance_deg)
         params = family_parameters(spec, draw, plant.has_variable("sensor_sigma_x"))
-        master = Master([plant, ctrl], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], record=record,
+        comps = {PLANT: plant, CONTROLLER: ctrl}
+        conns = rov_connections(lambda inst, var: comps[inst].has_variable(var))
+        master = Master([plant, ctrl], conns, order=[CONTROLLER, PLANT], record=record,
                         backend=_backend(task.backend))
         every = max(1, int(round(c.record_interval / draw.step)))
         result = master.run(draw.horizon, draw.step, parameters=params, record_every=every, supervisor=sup)
@@ -141,7 +143,7 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
     """Runs one draw through the master; returns the draw and the master's RunResult."""
     from ..fmu import FMUComponent
     from ..master import Master
-    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..system import CONTROLLER, PLANT, rov_connections
 
     spec = task.spec
     draw = draw_run(spec, task.index)
@@ -149,8 +151,9 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
         return _simulate_family(task, draw)
     with FMUComponent(task.plant, PLANT, validate=task.validate) as plant, \
             FMUComponent(task.controller, CONTROLLER, validate=task.validate) as ctrl:
-        master = Master([plant, ctrl], ROV_CONNECTIONS, order=[CONTROLLER, PLANT],
-                        record={PLANT: PLANT_RECORD, CONTROLLER: CONTROLLER_RECORD},
+        comps = {PLANT: plant, CONTROLLER: ctrl}
+        master = Master([plant, ctrl], rov_connections(lambda inst, var: comps[inst].has_variable(var)),
+                        order=[CONTROLLER, PLANT], record={PLANT: PLANT_RECORD, CONTROLLER: CONTROLLER_RECORD},
                         backend=_backend(task.backend))
         result = master.run(spec.horizon, spec.step, parameters=parameters_for(spec, draw))
     return draw, result
