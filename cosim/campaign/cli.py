@@ -35,7 +35,7 @@ examples:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help='campaign TOML file, or "shipped", "design" or "realistic" for '
+    p.add_argument("file", metavar="FILE", help='campaign TOML file, or "shipped", "design", "realistic" or "dvl" for '
                                                 'the shipped campaigns (cosim/data/campaign*.toml)')
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("results/campaign"),
                    help="output directory (default: %(default)s)")
