@@ -91,10 +91,13 @@ def parameters_for(spec: CampaignSpec, draw: RunDraw) -> dict[str, dict[str, flo
 
 
 def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool,
-                      plant_has_velocity: bool | None = None) -> dict[str, dict[str, float | int]]:
+                      plant_has_velocity: bool | None = None,
+                      controller_has_velocity: bool = False) -> dict[str, dict[str, float | int]]:
     """Start values of a family run: the old-style ones, the set point the run starts with and the
     sensor model (refused on a plant without one when the run has noise; velocity noise, refused on
-    a plant without velocity channels, is passed only when the run has some)."""
+    a plant without velocity channels, is passed only when the run has some).  A controller with
+    velocity aiding is told the measured velocity's noise (sigma_vel1..3), as its user would set it
+    from the sensor's datasheet; one without runs position-only."""
     from ..system import CONTROLLER, PLANT
     params = parameters_for(spec, draw)
     fam = family_of_draw(spec, draw)
@@ -115,6 +118,9 @@ def family_parameters(spec: CampaignSpec, draw: RunDraw, plant_has_sensor: bool,
                                f"needs velocity noise {draw.sigma_xydot:g} m/s / {draw.sigma_phidot_deg:g} deg/s")
         params[PLANT].update(sensor_sigma_xdot=draw.sigma_xydot, sensor_sigma_ydot=draw.sigma_xydot,
                              sensor_sigma_phidot=math.radians(draw.sigma_phidot_deg))
+        if controller_has_velocity:
+            params[CONTROLLER].update(sigma_vel1=draw.sigma_xydot, sigma_vel2=draw.sigma_xydot,
+                                      sigma_vel3=math.radians(draw.sigma_phidot_deg))
     return params
 
 
@@ -122,7 +128,7 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
     from ..fmu import FMUComponent
     from ..master import Master
     from ..mission import MissionSupervisor
-    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..system import CONTROLLER, PLANT, rov_connections
 
     spec = task.spec
     fam = family_of_draw(spec, draw)
@@ -141,8 +147,10 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
             sup = MissionSupervisor(draw.waypoints, draw.changes, draw.set_point or spec.set_point,
                                     (draw.Vcx, draw.Vcy), c.position_tolerance, c.yaw_tolerance_deg)
         params = family_parameters(spec, draw, plant.has_variable("sensor_sigma_x"),
-                                   plant.has_variable("sensor_sigma_xdot"))
-        master = Master([plant, ctrl], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], record=record,
+                                   plant.has_variable("sensor_sigma_xdot"), ctrl.has_variable("sigma_vel1"))
+        comps = {PLANT: plant, CONTROLLER: ctrl}
+        conns = rov_connections(lambda inst, var: comps[inst].has_variable(var))
+        master = Master([plant, ctrl], conns, order=[CONTROLLER, PLANT], record=record,
                         backend=_backend(task.backend))
         every = max(1, int(round(c.record_interval / draw.step)))
         result = master.run(draw.horizon, draw.step, parameters=params, record_every=every, supervisor=sup)
@@ -155,7 +163,7 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
     """Runs one draw through the master; returns the draw and the master's RunResult."""
     from ..fmu import FMUComponent
     from ..master import Master
-    from ..system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from ..system import CONTROLLER, PLANT, rov_connections
 
     spec = task.spec
     draw = draw_run(spec, task.index)
@@ -163,8 +171,9 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
         return _simulate_family(task, draw)
     with FMUComponent(task.plant, PLANT, validate=task.validate) as plant, \
             FMUComponent(task.controller, CONTROLLER, validate=task.validate) as ctrl:
-        master = Master([plant, ctrl], ROV_CONNECTIONS, order=[CONTROLLER, PLANT],
-                        record={PLANT: PLANT_RECORD, CONTROLLER: CONTROLLER_RECORD},
+        comps = {PLANT: plant, CONTROLLER: ctrl}
+        master = Master([plant, ctrl], rov_connections(lambda inst, var: comps[inst].has_variable(var)),
+                        order=[CONTROLLER, PLANT], record={PLANT: PLANT_RECORD, CONTROLLER: CONTROLLER_RECORD},
                         backend=_backend(task.backend))
         result = master.run(spec.horizon, spec.step, parameters=parameters_for(spec, draw))
     return draw, result

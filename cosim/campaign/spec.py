@@ -44,8 +44,10 @@ __all__ = ["CampaignError", "CampaignSpec", "FaultSpace", "RunDraw", "Conditions
 SHIPPED_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign.toml"
 DESIGN_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign-design.toml"
 REALISTIC_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign-realistic.toml"
+DVL_CAMPAIGN = Path(__file__).parent.parent / "data" / "campaign-dvl.toml"
 #: names the campaign command accepts for FILE
-SHIPPED_CAMPAIGNS = {"shipped": SHIPPED_CAMPAIGN, "design": DESIGN_CAMPAIGN, "realistic": REALISTIC_CAMPAIGN}
+SHIPPED_CAMPAIGNS = {"shipped": SHIPPED_CAMPAIGN, "design": DESIGN_CAMPAIGN, "realistic": REALISTIC_CAMPAIGN,
+                     "dvl": DVL_CAMPAIGN}
 FAMILY_KINDS = ("station", "waypoints", "current-step", "current-ramp")
 
 #: DESIGN.md section 3, "derived, not from the paper": the controller keeps these, the plant's
