@@ -166,7 +166,8 @@ def test_invalid_family_campaign_gives_one_line_naming_the_key(edit, message) ->
 
 def test_a_noise_level_may_carry_velocity_noise_and_reaches_the_plant() -> None:
     """[sigma_xy, sigma_phi, sigma_xydot, sigma_phidot]: the draw carries the velocity sigmas and
-    the run's plant parameters set the velocity channels (deg/s in the file, rad/s in the FMU);
+    the run's plant parameters set the velocity channels (deg/s in the file, rad/s in the FMU), and
+    a controller with velocity aiding is told the same noise (sigma_vel1..3);
     a two-number level in the same list draws no velocity noise and passes no velocity parameter.
     Adding the velocity numbers changes no other draw of the run."""
     from cosim.campaign.case import family_parameters
@@ -179,15 +180,22 @@ def test_a_noise_level_may_carry_velocity_noise_and_reaches_the_plant() -> None:
         d, p = draw_run(spec, i), draw_run(plain, i)
         assert replace(d, sigma_xydot=0.0, sigma_phidot_deg=0.0) == p
         seen.add((d.sigma_xydot, d.sigma_phidot_deg))
-        par = family_parameters(spec, d, plant_has_sensor=True)["plant"]
+        both = family_parameters(spec, d, plant_has_sensor=True)
+        par = both["plant"]
         assert par["sensor_sigma_x"] == 0.02 and par["sensor_seed"] == d.sensor_seed
+        # a position-only controller is not told anything; one with velocity aiding its sensor's noise
+        assert not any(k.startswith("sigma_vel") for k in both["controller"])
+        told = family_parameters(spec, d, plant_has_sensor=True, controller_has_velocity=True)["controller"]
         if d.sigma_xydot:
             assert par["sensor_sigma_xdot"] == par["sensor_sigma_ydot"] == 0.01
             assert par["sensor_sigma_phidot"] == pytest.approx(math.radians(0.2), rel=1e-15)
+            assert (told["sigma_vel1"], told["sigma_vel2"], told["sigma_vel3"]) == (
+                0.01, 0.01, par["sensor_sigma_phidot"])
             with pytest.raises(RuntimeError, match="no velocity channels"):
                 family_parameters(spec, d, plant_has_sensor=True, plant_has_velocity=False)
         else:
             assert not any(k.startswith("sensor_sigma_") and k.endswith("dot") for k in par)
+            assert not any(k.startswith("sigma_vel") for k in told)
     assert seen == {(0.01, 0.2), (0.0, 0.0)}
     assert plain.fingerprint() != spec.fingerprint()
 

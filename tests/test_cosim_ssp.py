@@ -17,7 +17,7 @@ from cosim.fmu import FMUComponent
 from cosim.master import Master
 from cosim.scenario import load_scenario
 from cosim.ssp import NS, PARAMETER_SET, open_ssp, pack_rov_ssp, read_ssp, rov_parameters
-from cosim.system import ROV_CONNECTIONS
+from cosim.system import ROV_CONNECTIONS, VELOCITY_CONNECTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANT, CTRL = ROOT / "build" / "ROVPlant.fmu", ROOT / "build" / "ROVController.fmu"
@@ -44,7 +44,7 @@ def test_round_trip(tmp_path: Path, external: bool) -> None:
 
     spec = read_ssp(path)
     assert [c.name for c in spec.components] == ["plant", "controller"]
-    assert spec.connections == ROV_CONNECTIONS
+    assert spec.connections == ROV_CONNECTIONS + VELOCITY_CONNECTIONS  # both FMUs have velocity aiding
     assert spec.step_size == 0.01 and spec.start_time == 0.0 and spec.stop_time == 150.0
     want = rov_parameters(sc, PLANT)
     assert spec.component("plant").parameters == want["plant"]
