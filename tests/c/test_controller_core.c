@@ -1507,6 +1507,39 @@ static void test_velocity_aiding(void)
     }
     par.sigma_vel[1] = -1.0;
     CHECK(rov_ctrl_check_params(&par, NULL, 0) != 0, "sigma_vel2 = -1 accepted");
+    /* one sample: the velocity update is the Kalman update of H = [0 1 0] applied to the estimate
+     * and covariance the position update left (sequential = joint, the noises being independent) */
+    {
+        rov_ctrl pa, pb;
+        rov_ctrl_params pv, pp;
+        const double z1[3] = {0.95, 1.04, 0.52}, v1[3] = {0.02, -0.03, 0.004};
+        double Pm[6], R, S, K[3], post[6], Sv, Kv[3], e;
+        int i2;
+        rov_ctrl_default_params(&pp);
+        pv = pp;
+        pv.sigma_vel[0] = pv.sigma_vel[1] = 0.03;
+        pv.sigma_vel[2] = 0.002;
+        rov_ctrl_init(&pa, &pv, 0.0, zp, zd);
+        rov_ctrl_init(&pb, &pp, 0.0, zp, zd);
+        CHECK(rov_ctrl_step_v(&pa, 0.0, 0.01, zp, v1, zd) == 0 && rov_ctrl_step(&pb, 0.0, 0.01, zp, zd) == 0, "start");
+        for (i2 = 0; i2 < 3; ++i2)
+            CHECK(memcmp(pa.P[i2], pb.P[i2], sizeof pa.P[i2]) == 0, "the start used the velocity");
+        memcpy(Pm, pb.P[1], sizeof Pm); /* the prior of axis 2 at the next sample */
+        CHECK(rov_ctrl_step_v(&pa, 0.01, 0.01, z1, v1, zd) == 0 && rov_ctrl_step(&pb, 0.01, 0.01, z1, zd) == 0, "sample");
+        R = rov_ctrl_sigma(&pb, 1) * rov_ctrl_sigma(&pb, 1);
+        S = Pm[0] + R;
+        K[0] = Pm[0] / S, K[1] = Pm[1] / S, K[2] = Pm[2] / S;
+        post[1] = Pm[1] - K[0] * K[1] * S;
+        post[3] = Pm[3] - K[1] * K[1] * S;
+        post[4] = Pm[4] - K[1] * K[2] * S;
+        Sv = post[3] + 0.03 * 0.03;
+        Kv[0] = post[1] / Sv, Kv[1] = post[3] / Sv, Kv[2] = post[4] / Sv;
+        e = v1[1] - pb.xi[1];
+        CHECK_CLOSE(pa.zh[1], pb.zh[1] + Kv[0] * e, 1e-12, "aided y after one sample");
+        CHECK_CLOSE(pa.xi[1], pb.xi[1] + Kv[1] * e, 1e-12, "aided y velocity after one sample");
+        CHECK_CLOSE(pa.d_hat[1], pb.d_hat[1] + Kv[2] * e, 1e-10, "aided y disturbance after one sample");
+        CHECK(fabs(pa.xi[1] - pb.xi[1]) > 1e-6, "the velocity sample moved nothing");
+    }
     /* the same noisy run and fault, position-only and aided */
     rov_ctrl_default_params(&par);
     velocity_run(&par, 0, &td0, &ti0, &thr0, &dev0, &ve0, &vv0);
