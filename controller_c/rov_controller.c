@@ -1284,7 +1284,7 @@ int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const d
     heading hd;
     current_terms cu;
     double fv0[3];
-    int i, fresh = 0;
+    int i, fresh = 0, vfresh[3] = {0, 0, 0};
 
     if (!(isfinite(t) && isfinite(h) && h > 0.0) || !all_finite(zp, 3) || !all_finite(zd, 3))
         return -1;
@@ -1303,10 +1303,16 @@ int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const d
          * unless it stays the same for longer than any sensor's period (a noise-free
          * measurement of a vehicle at rest can repeat to the bit) */
         for (i = 0; i < 3; ++i)
-            if (zp[i] != c->z_last[i] || (vp != NULL && c->par.sigma_vel[i] > 0.0 && vp[i] != c->v_last[i]))
+            if (zp[i] != c->z_last[i])
                 fresh = 1;
         if (t - c->t_sample >= ROV_MAX_SAMPLE_PERIOD - ROV_WINDOW_EPS)
             fresh = 1;
+        /* a measured velocity is a sensor of its own (a DVL pings at its own rate): a sample of
+         * an axis is a changed value, each used once; no repeat rule, as a velocity held at rest
+         * adds nothing the positions do not give */
+        if (vp != NULL)
+            for (i = 0; i < 3; ++i)
+                vfresh[i] = c->par.sigma_vel[i] > 0.0 && vp[i] != c->v_last[i];
     }
     if (fresh) {
         update_noise(c, zp, t - c->t_sample);
@@ -1316,13 +1322,6 @@ int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const d
             const double R = sigma * sigma;
             const double nu = i < 2 ? zp[i] - c->zh_pred[i] : wrap_pi(zp[i] - c->zh_pred[i]);
             correct_axis(c, i, nu, R);
-            if (vp != NULL && c->par.sigma_vel[i] > 0.0) {
-                /* the velocity of the same sample, after its position (sequential updates of
-                 * independent noises are the joint update) */
-                const double sv = c->par.sigma_vel[i];
-                correct_axis_vel(c, i, vp[i] - c->xi[i], sv * sv);
-                c->v_last[i] = vp[i];
-            }
         }
     } else {
         for (i = 0; i < 3; ++i) {
@@ -1330,6 +1329,14 @@ int rov_ctrl_step_v(rov_ctrl *c, double t, double h, const double zp[3], const d
             c->xi[i] = c->xi_pred[i];
         }
     }
+    for (i = 0; i < 3; ++i)
+        if (vfresh[i]) {
+            /* after the position of the same instant, if it is new too (sequential updates of
+             * independent noises are the joint update) */
+            const double sv = c->par.sigma_vel[i];
+            correct_axis_vel(c, i, vp[i] - c->xi[i], sv * sv);
+            c->v_last[i] = vp[i];
+        }
     for (i = 0; i < 3; ++i)
         if (fabs(zd[i] - c->zd_in[i]) > ROV_ZD_EPS) {
             ref_plan(c, t, zd); /* from the reference state at t: the move starts smoothly */

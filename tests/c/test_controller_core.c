@@ -1540,6 +1540,51 @@ static void test_velocity_aiding(void)
         CHECK_CLOSE(pa.d_hat[1], pb.d_hat[1] + Kv[2] * e, 1e-10, "aided y disturbance after one sample");
         CHECK(fabs(pa.xi[1] - pb.xi[1]) > 1e-6, "the velocity sample moved nothing");
     }
+    /* position and velocity at rates of their own: a position held at 25 Hz (a sensor faster than
+     * the 20 Hz ROV_MAX_SAMPLE_PERIOD assumes) while the velocity is new at 100 Hz, and a velocity
+     * held at 10 Hz (a DVL) while the position is new at 100 Hz; each value is used once, so the
+     * noise estimate stays the position's and the velocity error what P says */
+    {
+        int rates;
+        for (rates = 0; rates < 2; ++rates) {
+            const double sv = rates == 0 ? 0.03 : 0.01, h = 0.01;
+            const int pos_every = rates == 0 ? 4 : 1, vel_every = rates == 0 ? 1 : 10;
+            unsigned long long rng = 777u + (unsigned)rates;
+            rov_ctrl_params pr;
+            rov_ctrl c2;
+            model m2;
+            double z[6] = {0, 0, 0, 0, 0, 0}, zm[3] = {0, 0, 0}, vm[3] = {0, 0, 0}, err2 = 0.0, var = 0.0;
+            long n, nn = 0;
+            int q;
+            rov_ctrl_default_params(&pr);
+            pr.sigma_vel[0] = pr.sigma_vel[1] = sv;
+            pr.sigma_vel[2] = 0.002;
+            model_nominal(&m2);
+            rov_ctrl_init(&c2, &pr, 0.0, z, zd);
+            for (n = 0; n < 4000; ++n) {
+                if (n % pos_every == 0) {
+                    zm[0] = z[0] + 0.02 * test_normal(&rng);
+                    zm[1] = z[1] + 0.02 * test_normal(&rng);
+                    zm[2] = z[2] + 0.1 * M_PI / 180.0 * test_normal(&rng);
+                }
+                if (n % vel_every == 0)
+                    for (q = 0; q < 3; ++q)
+                        vm[q] = z[3 + q] + (q < 2 ? sv : 0.002) * test_normal(&rng);
+                CHECK(rov_ctrl_step_v(&c2, n * h, h, zm, vm, zd) == 0, "step");
+                if (n >= 2000) {
+                    err2 += (z[3] - c2.xi[0]) * (z[3] - c2.xi[0]);
+                    var += c2.P[0][3];
+                    nn++;
+                }
+                model_step(&m2, z, c2.T, h);
+            }
+            CHECK(fabs(rov_ctrl_sigma(&c2, 0) / 0.02 - 1.0) < 0.3, "rates %d: position noise estimated %g m, not 0.02",
+                  rates, rov_ctrl_sigma(&c2, 0));
+            CHECK(err2 / nn < 2.0 * var / nn && err2 / nn > 0.25 * var / nn,
+                  "rates %d: velocity error variance %g, filter's %g", rates, err2 / nn, var / nn);
+            CHECK(c2.n_alarms == 0, "rates %d: %d alarms without a fault", rates, c2.n_alarms);
+        }
+    }
     /* the same noisy run and fault, position-only and aided */
     rov_ctrl_default_params(&par);
     velocity_run(&par, 0, &td0, &ti0, &thr0, &dev0, &ve0, &vv0);
