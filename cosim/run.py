@@ -21,8 +21,8 @@ from .fmu3 import FMU3Component
 from .locate import find_fmus
 from .master import Master, RunResult
 from .results import summarize, write_csv_rows, write_summary
-from .scenario import Scenario
-from .system import CONTROLLER, PLANT, rov_connections
+from .scenario import VELOCITY_NOISE_PARAMETERS, Scenario
+from .system import CONTROLLER, PLANT, has_port, rov_connections
 
 __all__ = ["simulate", "write_outputs", "resolve_fmus", "with_step", "Outputs", "DEFAULT_STEP"]
 
@@ -113,8 +113,12 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
                                              f"scenario's perturbation applies to")
             nominal[k] = float(v)
         params = scenario.parameters(nominal)
+        if not c.has_variable("sigma_vel1"):   # a controller without velocity aiding: position-only
+            for k in VELOCITY_NOISE_PARAMETERS:
+                if k not in scenario.controller:
+                    params[CONTROLLER].pop(k, None)
         comps = {PLANT: p, CONTROLLER: c}
-        conns = rov_connections(lambda inst, var: comps[inst].has_variable(var))
+        conns = rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus))
         master = Master([c, p], conns, exchange=scenario.exchange,  # type: ignore[arg-type]
                         order=[CONTROLLER, PLANT], record=record, backend=backend)
         log.info("running %s: %g..%g s, step %g s, %s (order %s)", scenario.name, scenario.start, scenario.stop,

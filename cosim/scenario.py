@@ -155,12 +155,26 @@ class Scenario:
         x_ref, y_ref, phi_ref = sup.set_point_at_start(self.start) if sup is not None else self.set_point
         controller: dict[str, Value] = {"x_ref": x_ref, "y_ref": y_ref,
                                         "phi_ref": phi_ref, "Vcx": self.Vcx, "Vcy": self.Vcy}
+        if self.sensor is not None and (self.sensor.sigma_xydot or self.sensor.sigma_phidot_deg):
+            # the controller is told the measured velocity's noise, as from the sensor's datasheet
+            # (velocity aiding; [controller] sigma_vel1..3 override it, and run drops them for a
+            # controller without velocity aiding: it then runs position-only)
+            controller.update(velocity_noise(self.sensor))
         controller.update(self.controller)
         return {"plant": plant, "controller": controller}
 
     @property
     def set_point(self) -> tuple[float, float, float]:
         return (self.x_ref, self.y_ref, math.radians(self.phi_ref_deg))
+
+
+VELOCITY_NOISE_PARAMETERS = ("sigma_vel1", "sigma_vel2", "sigma_vel3")
+
+
+def velocity_noise(sensor: Sensor) -> dict[str, Value]:
+    """The controller's sigma_vel1..3 for a [sensor] with velocity noise (rad/s for the yaw rate)."""
+    return dict(zip(VELOCITY_NOISE_PARAMETERS,
+                    (sensor.sigma_xydot, sensor.sigma_xydot, math.radians(sensor.sigma_phidot_deg))))
 
 
 # ---------------------------------------------------------------------- schema

@@ -337,10 +337,10 @@ def pack_rov_ssp(plant: str | Path, controller: str | Path, out: str | Path, sce
         md = read_model_description(str(controller), validate=False)
         step = float(md.defaultExperiment.stepSize) if md.defaultExperiment and md.defaultExperiment.stepSize else 0.01
     params = rov_parameters(scenario, plant)
-    names = {inst: {v.name for v in read_model_description(str(f), validate=False).modelVariables}
+    ports = {inst: {(v.name, v.causality) for v in read_model_description(str(f), validate=False).modelVariables}
              for inst, f in ((PLANT, plant), (CONTROLLER, controller))}
     spec = SystemSpec([ComponentSpec(PLANT, plant, params[PLANT]), ComponentSpec(CONTROLLER, controller, params[CONTROLLER])],
-                      rov_connections(lambda inst, var: var in names[inst]), step_size=float(step),
+                      rov_connections(lambda inst, var, caus: (var, caus) in ports[inst]), step_size=float(step),
                       start_time=scenario.start, stop_time=scenario.stop)
     if not math.isfinite(spec.step_size or math.nan):
         raise SystemDescriptionError("step size must be finite")

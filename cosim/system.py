@@ -13,7 +13,7 @@ from pathlib import Path
 from .errors import SystemDescriptionError
 
 __all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "MEASURED", "ROV_CONNECTIONS",
-           "MEASURED_VELOCITY", "VELOCITY_CONNECTIONS", "rov_connections"]
+           "MEASURED_VELOCITY", "VELOCITY_CONNECTIONS", "rov_connections", "has_port"]
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -73,8 +73,14 @@ VELOCITY_CONNECTIONS: list[Connection] = [Connection(PLANT, MEASURED_VELOCITY[v]
                                           for v in ("xdot", "ydot", "phidot")]
 
 
-def rov_connections(has_variable: Callable[[str, str], bool]) -> list[Connection]:
-    """ROV_CONNECTIONS and the VELOCITY_CONNECTIONS whose two ends exist; ``has_variable(instance,
-    name)`` answers for the FMUs at hand."""
+def rov_connections(has: Callable[[str, str, str], bool]) -> list[Connection]:
+    """ROV_CONNECTIONS and the VELOCITY_CONNECTIONS whose two ends exist as an output and an input;
+    ``has(instance, name, causality)`` answers for the FMUs at hand."""
     return list(ROV_CONNECTIONS) + [c for c in VELOCITY_CONNECTIONS
-                                    if has_variable(c.src, c.src_var) and has_variable(c.dst, c.dst_var)]
+                                    if has(c.src, c.src_var, "output") and has(c.dst, c.dst_var, "input")]
+
+
+def has_port(component: object, name: str, causality: str) -> bool:
+    """For rov_connections: ``component`` (an FMUComponent or anything with has_variable and
+    causality) has ``name`` with that causality."""
+    return bool(component.has_variable(name) and component.causality(name) == causality)  # type: ignore[attr-defined]

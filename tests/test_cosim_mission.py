@@ -100,8 +100,18 @@ bias_phidot_deg = -0.05
     assert (p["sensor_bias_xdot"], p["sensor_bias_ydot"]) == (0.003, -0.004)
     assert p["sensor_bias_phidot"] == pytest.approx(math.radians(-0.05), rel=1e-15)
     # position keys alone pass no velocity parameter (a plant without velocity channels still runs)
-    pos = parse_scenario("[sensor]\nsigma_xy = 0.02\n", "m.toml").parameters({})["plant"]
+    pos_all = parse_scenario("[sensor]\nsigma_xy = 0.02\n", "m.toml").parameters({})
+    pos = pos_all["plant"]
     assert pos["sensor_sigma_x"] == 0.02 and not any(k.endswith("dot") for k in pos)
+    assert not any(k.startswith("sigma_vel") for k in pos_all["controller"])
+    # velocity noise is told to the controller (sigma_vel1..3, rad/s for the yaw rate) ...
+    ctl = sc.parameters({})["controller"]
+    assert (ctl["sigma_vel1"], ctl["sigma_vel2"]) == (0.01, 0.01)
+    assert ctl["sigma_vel3"] == pytest.approx(math.radians(0.2), rel=1e-15)
+    # ... unless [controller] says otherwise (here: not used)
+    mine = parse_scenario("[sensor]\nsigma_xydot = 0.01\n[controller]\nsigma_vel1 = 0.0\n", "m.toml")
+    assert mine.parameters({})["controller"]["sigma_vel1"] == 0.0
+    assert mine.parameters({})["controller"]["sigma_vel2"] == 0.01
     # the first waypoint is the controller's set point from the start; its nominal current stays
     c = sc.parameters({})["controller"]
     assert (c["x_ref"], c["y_ref"], c["Vcx"], c["Vcy"]) == (1.0, 1.0, 0.1, 0.1)
@@ -210,7 +220,9 @@ def test_sensor_settings_reach_the_plant_or_are_refused(fmus) -> None:
     noise = r[f"{PLANT}.x_meas"] - r[f"{PLANT}.x"]
     assert 0.01 < float(np.std(noise[1:])) < 0.03
     # the velocity keys reach the velocity channels, and leave x_meas's noise as it was
-    v = run(fmus, text + "sigma_xydot = 0.01\nsigma_phidot_deg = 0.5\nbias_ydot = 0.2\n")
+    # (the controller told not to use them, so that the vehicle moves as in the first run)
+    v = run(fmus, text + "sigma_xydot = 0.01\nsigma_phidot_deg = 0.5\nbias_ydot = 0.2\n"
+            "[controller]\nsigma_vel1 = 0.0\nsigma_vel2 = 0.0\nsigma_vel3 = 0.0\n")
     assert np.array_equal(v[f"{PLANT}.x_meas"] - v[f"{PLANT}.x"], noise)
     assert 0.005 < float(np.std((v[f"{PLANT}.xdot_meas"] - v[f"{PLANT}.x_dot"])[1:])) < 0.015
     assert 0.5 * math.radians(0.5) < float(np.std((v[f"{PLANT}.phidot_meas"] - v[f"{PLANT}.phi_dot"])[1:])) \

@@ -16,7 +16,7 @@ import pytest
 
 from cosim.fmu import FMUComponent
 from cosim.master import Master
-from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS, VELOCITY_CONNECTIONS, rov_connections
+from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS, VELOCITY_CONNECTIONS, has_port, rov_connections
 from fmi_support import private_fmu_copies
 
 T_FAULT = 30.0
@@ -25,14 +25,16 @@ SIGMA_V, SIGMA_R = 0.03, math.radians(0.1)         # a DVL-aided INS's velocity 
 
 
 def test_velocity_connections_need_both_ends() -> None:
-    everything = rov_connections(lambda inst, var: True)
+    everything = rov_connections(lambda inst, var, caus: True)
     assert everything == ROV_CONNECTIONS + VELOCITY_CONNECTIONS
     assert [str(c) for c in VELOCITY_CONNECTIONS] == [
         "plant.xdot_meas -> controller.xdot", "plant.ydot_meas -> controller.ydot",
         "plant.phidot_meas -> controller.phidot"]
     # a plant of another toolchain without velocity outputs, or a controller without the inputs
-    assert rov_connections(lambda inst, var: not var.endswith("dot_meas")) == ROV_CONNECTIONS
-    assert rov_connections(lambda inst, var: inst == PLANT or not var.endswith("dot")) == ROV_CONNECTIONS
+    assert rov_connections(lambda inst, var, caus: not var.endswith("dot_meas")) == ROV_CONNECTIONS
+    assert rov_connections(lambda inst, var, caus: inst == PLANT or not var.endswith("dot")) == ROV_CONNECTIONS
+    # a same-named variable that is not an input (another toolchain's output xdot) is not driven
+    assert rov_connections(lambda inst, var, caus: caus == "output") == ROV_CONNECTIONS
     with pytest.raises(TypeError):
         rov_connections(True)  # type: ignore[arg-type]
 
@@ -54,7 +56,7 @@ def _run(fmus: tuple[Path, Path], aided: bool) -> dict[str, float]:
         ctrl_par.update(sigma_vel1=SIGMA_V, sigma_vel2=SIGMA_V, sigma_vel3=SIGMA_R)
     with FMUComponent(fmus[0], PLANT) as p, FMUComponent(fmus[1], CONTROLLER) as c:
         comps = {PLANT: p, CONTROLLER: c}
-        conns = rov_connections(lambda inst, var: comps[inst].has_variable(var))
+        conns = rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus))
         assert len(conns) == len(ROV_CONNECTIONS) + 3, "the built FMUs have velocity aiding"
         master = Master([p, c], conns, order=[CONTROLLER, PLANT],
                         record={PLANT: ["x", "y", "phi", "xdot_meas"],
