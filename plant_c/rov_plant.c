@@ -275,7 +275,8 @@ double rov_sensor_normal(uint64_t seed, uint64_t k, unsigned channel)
     /* The key is a bijection of the seed, so two seeds never share a key.  The inner mix64 is
      * SplitMix64's stream at counter 8k + 2c + j (one word per (k, c, j), never reused); the outer
      * round keyed by the seed makes the streams of two seeds unrelated rather than shifted copies,
-     * which one round with key + counter would give.  Channels 4..7 (the velocities) use the
+     * which one round with key + counter would give.  Channels 4..7 (y_dot and phi_dot are 4, 5;
+     * x_dot, channel 3, is in the lower bank) use the
      * counters of channels 0..3 in the upper half of the counter space: 8k + 2c for c >= 4 would
      * be channel c - 4 of sample k + 1, and a wider stride would change the position channels. */
     const uint64_t key = mix64((seed + 1u) * ROV_SENSOR_GAMMA);

@@ -237,7 +237,7 @@ def families_markdown(fams: dict[str, dict[str, Any]], title: str = "Per family"
             f"{g['loss_of_control']} |")
     if not detail:
         return "\n".join(lines) + "\n"
-    lines += ["", "| family | noise (sigma_xy m, sigma_phi deg) | steps [s] | station-keeping RMS max: position / yaw | "
+    lines += ["", "| family | noise (sigma_xy m / sigma_phi deg [/ sigma_xydot m/s / sigma_phidot deg/s]) | steps [s] | station-keeping RMS max: position / yaw | "
               "thrust saturation (fault-free): runs / max fraction | faults < 1000 N: runs, detected, isolated |",
               "|---|---|---|---|---|---|"]
     for name, g in fams.items():
@@ -323,7 +323,7 @@ def summary_markdown(s: dict[str, Any], title: str = "Campaign summary") -> str:
     text = "\n".join(lines) + "\n"
     if s.get("families"):
         text += "\n" + families_markdown(s["families"])
-        for key, title, column in (("by_noise", "Per noise level", "noise (sigma_xy / sigma_phi)"),
+        for key, title, column in (("by_noise", "Per noise level", "noise (sigma_xy / sigma_phi [+ velocity])"),
                                    ("by_step", "Per communication step", "step")):
             if len(s.get(key) or {}) > 1:
                 text += "\n" + families_markdown({**s[key], "all": s["families"]["all"]}, title, detail=False,

@@ -115,8 +115,10 @@ static int ctrl_init(fmu_ctx *ctx, void *model, const void *vars, double t0, cha
     /* finite but huge inputs (DBL_MAX) overflow the command to NaN: refuse them by name (H3) */
     if (rov_ctrl_init_checked(&m->c, &par, t0, m->zp, m->zd, msg, msg_len) != 0) return -1;
     fmu_log_event(ctx, "controller initialised at t = %g s: measurement noise assumed %g m, %g m, %g rad "
-                  "until estimated, redundant thruster T%d at %g N, FDI %s, reconfiguration %s",
+                  "until estimated, velocity measured with noise %g m/s, %g m/s, %g rad/s (0: not used), "
+                  "redundant thruster T%d at %g N, FDI %s, reconfiguration %s",
                   t0, par.sigma_design[0], par.sigma_design[1], par.sigma_design[2],
+                  par.sigma_vel[0], par.sigma_vel[1], par.sigma_vel[2],
                   par.redundant_thruster, par.T_redundant,
                   par.fdi_enabled ? "on" : "off", par.reconfig_enabled ? "on" : "off");
     return 0;
@@ -209,8 +211,9 @@ static int ctrl_do_step(fmu_ctx *ctx, void *model, double t, double h, char *msg
     }
     if (rc != 0) {
         snprintf(msg, msg_len, "the controller state became non-finite at t = %.17g s (inputs x = %g, "
-                 "y = %g, phi = %g, x_ref = %g, y_ref = %g, phi_ref = %g); state left as it was", t, m->zp[0],
-                 m->zp[1], m->zp[2], m->zd[0], m->zd[1], m->zd[2]);
+                 "y = %g, phi = %g, x_ref = %g, y_ref = %g, phi_ref = %g, xdot = %g, ydot = %g, phidot = %g); "
+                 "state left as it was", t, m->zp[0], m->zp[1], m->zp[2], m->zd[0], m->zd[1], m->zd[2],
+                 m->vp[0], m->vp[1], m->vp[2]);
         return -1;
     }
     if (m->c.n_alarms != was_alarms)
