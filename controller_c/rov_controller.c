@@ -607,6 +607,18 @@ static void predict_cov(rov_ctrl *c, double h)
     }
 }
 
+/* P - K S K^T: the covariance after a measurement update of gain K and innovation variance S,
+ * whatever H (it enters only through them) */
+static void subtract_gain(double P[6], const double K[3], double S)
+{
+    P[0] -= K[0] * K[0] * S;
+    P[1] -= K[0] * K[1] * S;
+    P[2] -= K[0] * K[2] * S;
+    P[3] -= K[1] * K[1] * S;
+    P[4] -= K[1] * K[2] * S;
+    P[5] -= K[2] * K[2] * S;
+}
+
 /* Measurement update of axis i with innovation nu and noise variance R. */
 static void correct_axis(rov_ctrl *c, int i, double nu, double R)
 {
@@ -617,13 +629,7 @@ static void correct_axis(rov_ctrl *c, int i, double nu, double R)
     c->zh[i] = c->zh_pred[i] + K[0] * nu;
     c->xi[i] = c->xi_pred[i] + K[1] * nu;
     c->d_hat[i] += K[2] * nu;
-    /* P - K S K^T */
-    P[0] -= K[0] * K[0] * S;
-    P[1] -= K[0] * K[1] * S;
-    P[2] -= K[0] * K[2] * S;
-    P[3] -= K[1] * K[1] * S;
-    P[4] -= K[1] * K[2] * S;
-    P[5] -= K[2] * K[2] * S;
+    subtract_gain(P, K, S);
     /* Joseph form for the noise-only part: (I - K H) X (I - K H)^T + K R K^T */
     joseph_congruence(K, X, X);
     X[0] += K[0] * K[0] * R;
@@ -648,14 +654,8 @@ static void correct_axis_vel(rov_ctrl *c, int i, double nu, double R)
     double m00, m01, m02, m11, m12, m21, m22;
     c->zh[i] += K[0] * nu;
     c->xi[i] += K[1] * nu;
-    c->d_hat[i] += K[2] * nu;
-    /* P - K S K^T */
-    P[0] -= K[0] * K[0] * S;
-    P[1] -= K[0] * K[1] * S;
-    P[2] -= K[0] * K[2] * S;
-    P[3] -= K[1] * K[1] * S;
-    P[4] -= K[1] * K[2] * S;
-    P[5] -= K[2] * K[2] * S;
+    c->d_hat[i] += nu * K[2]; /* nu * K, not K * nu: a line of its own for hardening/mutants.txt */
+    subtract_gain(P, K, S);
     /* Joseph form for the noise-only part, A X A^T + K R K^T with A = I - K H: the rows of
      * M = A X are X_r - K_r X_1, and (M A^T)_rq = M_rq - K_q M_r1 */
     m00 = X[0] - K[0] * X[1];
