@@ -167,9 +167,13 @@ class _Keeper:
         self.count += 1
 
     def take(self, n0: int, R: np.ndarray, I: np.ndarray) -> None:
-        """Rows ``R[j]`` of steps ``n0 + j``, j >= 1: keep those on the grid."""
+        """Rows ``R[j]`` of steps ``n0 + j``, j >= 1: keep those on the grid not kept yet.
+
+        Taking the same window again keeps nothing twice, so a take that a Ctrl-C cut short
+        (before ``count`` moved on) is completed by taking the window again."""
         k = self.every
-        first = (n0 // k + 1) * k          # the first grid step after n0
+        after = max(n0, int(self.steps[self.count - 1])) if self.count else n0
+        first = (after // k + 1) * k       # the first grid step after the last one kept
         last = n0 + len(R) - 1
         if first > last:
             return
@@ -182,6 +186,13 @@ class _Keeper:
 
     def last(self, n: int, r: np.ndarray, i: np.ndarray) -> None:
         self._last = (n, r.copy(), i.copy())
+
+    @property
+    def reached(self) -> int:
+        """The last step whose row is kept or held for :meth:`finish` (-1: none)."""
+        if self._last is not None:
+            return self._last[0]
+        return int(self.steps[self.count - 1]) if self.count else -1
 
     def finish(self) -> None:
         if self._last is not None:
@@ -392,30 +403,38 @@ class Master:
             done = self._loop(n_steps, chunk, progress, ops, start_time, step_size, W, WI, keep, supervisor)
         except _Stop as stop:
             done, error, stopped_in, interrupted = stop.n_done, stop.error, stop.stopped_in, stop.interrupted
-        except KeyboardInterrupt as exc:  # in initialization or before the first chunk: nothing stepped
+        except KeyboardInterrupt as exc:  # in initialization, before the first chunk or after the last
             error, interrupted = exc, True
+            done = max(done, keep.reached)
         except FMUError as exc:           # in initialization
             error, stopped_in = exc, exc.instance
-        wall = _time.perf_counter() - wall0
-        if done < 0:   # initialization failed: row 0 shows what it left, as before
-            keep.add(0, W[0], WI[0])
-            done = 0
-        keep.finish()
-        rows = keep.count
-        time = start_time + keep.steps[:rows].astype(np.float64) * step_size
-        columns: dict[str, np.ndarray] = {c: K[:rows, k].copy() for k, c in enumerate(rcols)}
-        for k, c in enumerate(icols):
-            columns[c] = KI[:rows, k].copy()
-        if error is not None and not interrupted:
-            log.debug("run stopped: %s", error)
-        report: dict[str, Any] = {}
-        if supervisor is not None:
-            try:
-                report = supervisor.report()
-            except AttributeError:   # never bound: initialization failed
-                report = {}
-        return RunResult(time, columns, done, n_steps, self.exchange, list(self.order), step_size,
-                         wall, error, stopped_in, interrupted, record_every, report)
+
+        def result(error: BaseException | None, interrupted: bool) -> RunResult:
+            # made again if a Ctrl-C cuts it short: every step of it may be repeated
+            wall = _time.perf_counter() - wall0
+            if not keep.count:   # initialization failed or was interrupted: row 0 shows what it left
+                keep.add(0, W[0], WI[0])
+            keep.finish()
+            rows = keep.count
+            time = start_time + keep.steps[:rows].astype(np.float64) * step_size
+            columns: dict[str, np.ndarray] = {c: K[:rows, k].copy() for k, c in enumerate(rcols)}
+            for k, c in enumerate(icols):
+                columns[c] = KI[:rows, k].copy()
+            if error is not None and not interrupted:
+                log.debug("run stopped: %s", error)
+            report: dict[str, Any] = {}
+            if supervisor is not None:
+                try:
+                    report = supervisor.report()
+                except AttributeError:   # never bound: initialization failed
+                    report = {}
+            return RunResult(time, columns, max(done, 0), n_steps, self.exchange, list(self.order), step_size,
+                             wall, error, stopped_in, interrupted, record_every, report)
+
+        try:
+            return result(error, interrupted)
+        except KeyboardInterrupt as exc:   # in the last moment: what was recorded is still returned
+            return result(error or exc, True)
 
     def _supervise(self, supervisor: Supervisor, n0: int, rows: np.ndarray) -> None:
         try:
@@ -431,15 +450,20 @@ class Master:
         raises _Stop with what happened."""
         n_done = 0
         reported = 0
-        row = 0                       # the window row holding step n_done
+        # What the window holds: rows 0..m are steps n0..n0+m. It changes by one assignment only,
+        # once the rows are there, so a KeyboardInterrupt landing anywhere in this loop (a SIGINT
+        # is raised at a function's start or once a call into C returns: in the keeper, numpy, a
+        # callback) finds it true and keeps exactly those rows: none lost, none mislabelled.
+        window = (0, 0)
         try:
             while n_done < n_steps:
                 n1 = min(n_steps, n_done + chunk)
                 if supervisor is not None:
                     n1 = min(n1, max(n_done + 1, supervisor.next_stop(n_done)))
                 out = self.backend.advance(n_done, n1)
-                n0, n_done = n_done, out.steps_done
-                m = row = n_done - n0
+                window = (n_done, out.steps_done - n_done)
+                n0, m = window
+                n_done = n0 + m
                 keep.take(n0, W[:m + 1], WI[:m + 1])
                 if progress is not None and (n_done - reported >= chunk or n_done == n_steps or m < n1 - n0):
                     reported = n_done
@@ -471,12 +495,14 @@ class Master:
                 if m:   # the window's last row is the next segment's row 0
                     W[0] = W[m]
                     WI[0] = WI[m]
-                    row = 0
+                    window = (n_done, 0)
             keep.last(n_done, W[0], WI[0])
-        except KeyboardInterrupt as exc:   # in a progress callback or the supervisor
-            keep.last(n_done, W[row], WI[row])
-            raise _Stop(n_done, exc, None, interrupted=True) from None
-        return n_done
+            return n_done
+        except KeyboardInterrupt as exc:   # anywhere above: in the keeper, a progress callback, the supervisor
+            n0, m = window
+            keep.take(n0, W[:m + 1], WI[:m + 1])   # what an interrupted take had not kept yet
+            keep.last(n0 + m, W[m], WI[m])
+            raise _Stop(n0 + m, exc, None, interrupted=True) from None
 
     def _initialize(self, blocks: dict[str, _Block], R: np.ndarray, I: np.ndarray, start: float, stop: float,
                     parameters: dict[str, dict[str, float | int | bool]]) -> None:

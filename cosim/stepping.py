@@ -90,7 +90,9 @@ class SteppingBackend(ABC):
 
     @abstractmethod
     def advance(self, n0: int, n1: int) -> StepOutcome:
-        """Run steps ``n0 .. n1-1``. Must not raise for FMU errors or Ctrl-C: report them."""
+        """Run steps ``n0 .. n1-1``. Must not raise for FMU errors or Ctrl-C: report them, with
+        the steps done, also for a KeyboardInterrupt that lands after the last step (the master
+        keeps no row of a call that raises)."""
 
 
 class PythonBackend(SteppingBackend):
@@ -154,6 +156,15 @@ class PythonBackend(SteppingBackend):
 
     def advance(self, n0: int, n1: int) -> StepOutcome:
         n, k, status, exc = self._fn(n0, n1, *self._args)
+        try:
+            return self._outcome(n1, n, k, status, exc)
+        except KeyboardInterrupt as e:  # landed while the outcome was made: the steps taken stand
+            if k == -1:
+                n, k, exc = n1, -2, e
+            return self._outcome(n1, n, k, status, exc)
+
+    @staticmethod
+    def _outcome(n1: int, n: int, k: int, status: int, exc: BaseException | None) -> StepOutcome:
         if k == -1:
             return StepOutcome(n1)
         if k == -2:

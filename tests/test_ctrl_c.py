@@ -15,11 +15,15 @@ import sys
 import time
 from pathlib import Path
 
+import ctypes
+from typing import Callable
+
 import numpy as np
 import psutil
 import pytest
 from proc_support import cosim_cmd, ctrl_c, popen_interruptible, wait_for_line
 
+from cosim.component import Component, Kind, StepFn, TransferFn
 from cosim.results import PARTIAL_MARK, read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,3 +175,247 @@ def test_the_tests_children_do_not_inherit_an_ignored_sigint() -> None:
     finally:
         signal.signal(signal.SIGINT, old)
     assert plain == "False" and ours == "True"
+
+
+# ---------------------------------------------------------------------- the stepping loop itself
+# A SIGINT is raised as KeyboardInterrupt at whichever call the interpreter is making when it
+# arrives: also in the master's bookkeeping between two chunks (keeping the rows of the window
+# just stepped). The runs below raise it there on purpose, deterministically, in-process.
+
+H = 0.001
+
+
+def _master_run(backend: str, every: int, stop: float, chunk: int, progress=None):
+    from cosim.fmu import FMUComponent
+    from cosim.master import Master
+    from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    with FMUComponent(BUILD / "ROVPlant.fmu", PLANT, validate=False) as p, \
+            FMUComponent(BUILD / "ROVController.fmu", CONTROLLER, validate=False) as c:
+        m = Master([p, c], ROV_CONNECTIONS, order=[CONTROLLER, PLANT], backend=backend)
+        return m.run(stop, H, chunk=chunk, record_every=every, progress=progress)
+
+
+def _assert_keeps_what_was_recorded(r, ref, every: int) -> None:
+    """Rows at steps 0, k, 2k, ... and the last step reached, each the row of that step in an
+    uninterrupted run: nothing lost, nothing mislabelled; the step count agrees with them."""
+    steps = np.rint(r.time / H).astype(np.int64)
+    assert r.interrupted and not r.completed
+    assert steps.tolist() == sorted(set(range(0, r.steps_done + 1, every)) | {r.steps_done})
+    at = np.searchsorted(np.rint(ref.time / H).astype(np.int64), steps)
+    for key, ref_values in ref.columns.items():
+        assert np.array_equal(r[key], ref_values[at]), key
+
+
+@pytest.mark.parametrize("backend", ["python", "compiled"])
+@pytest.mark.parametrize("every", [1, 3])
+def test_ctrl_c_while_the_first_chunk_is_kept_keeps_all_its_rows(monkeypatch: pytest.MonkeyPatch,
+                                                                 backend: str, every: int) -> None:
+    # the failure seen under load: rows 0 and 2000 only (t = 0 and 2 s) of a run recording every 1 ms
+    from cosim import master
+    ref = _master_run(backend, 1, 2.5, 2000)
+    take = master._Keeper.take
+    calls = []
+
+    def interrupted_take(self, n0, R, I):   # the signal lands as the keeper starts on steps 1..2000
+        calls.append(n0)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return take(self, n0, R, I)
+    monkeypatch.setattr(master._Keeper, "take", interrupted_take)
+    r = _master_run(backend, every, 2.5, 2000)
+    assert calls[0] == 0 and r.steps_done == 2000
+    _assert_keeps_what_was_recorded(r, ref, every)
+    assert len(r.time) == 2000 // every + 1 + (2000 % every != 0)
+
+
+@pytest.mark.parametrize("backend", ["python", "compiled"])
+@pytest.mark.parametrize("done", [1999, 2000, 2001])
+def test_ctrl_c_in_a_progress_callback_at_a_chunk_boundary_keeps_every_row(backend: str, done: int) -> None:
+    ref = _master_run(backend, 1, 2.5, 2000)
+
+    def progress(n: int, total: int) -> None:
+        if n >= done:
+            raise KeyboardInterrupt
+    # chunks of 1999, 2000 or 2001 steps: the callback comes right after that boundary
+    r = _master_run(backend, 1, 2.5, done, progress)
+    assert r.steps_done == done
+    _assert_keeps_what_was_recorded(r, ref, 1)
+
+
+class _Counter(Component):
+    """A Python component with no inputs: ``x`` = its steps times 0.5, ``k`` = its steps (Integer);
+    it counts the steps it really took, to compare with what the master says it did."""
+
+    name = "counter"
+    variable_names = ["x", "k"]
+
+    def close(self) -> None:
+        pass
+
+    def __init__(self) -> None:
+        self.taken = 0
+
+    def has_variable(self, name: str) -> bool:
+        return name in ("x", "k")
+
+    def kind(self, name: str) -> Kind:
+        return "Real" if name == "x" else "Integer"
+
+    def causality(self, name: str) -> str:
+        return "output"
+
+    def setup(self, start_time, stop_time, parameters, tolerance=None) -> None:
+        pass
+
+    def exit_initialization(self) -> None:
+        pass
+
+    def set_value(self, name, value) -> None:
+        raise AssertionError("no inputs")
+
+    def get_value(self, name):
+        return 0.5 * self.taken if name == "x" else self.taken
+
+    def reader(self, names: list[str], kind: Kind = "Real") -> TransferFn:
+        ctype = ctypes.c_double if kind == "Real" else ctypes.c_int32
+
+        def read(addr: int) -> None:
+            arr = (ctype * len(names)).from_address(addr)
+            for j, v in enumerate(names):
+                arr[j] = self.get_value(v)
+        return read
+
+    def writer(self, names: list[str]) -> TransferFn:
+        raise AssertionError("no inputs")
+
+    def stepper(self) -> StepFn:
+        def step(t: float, h: float) -> None:
+            self.taken += 1
+        return step
+
+
+def _interrupt_at_instruction(at: int, functions: list) -> tuple[Callable[[], None], list[int]]:
+    """(start, seen): once started, instruction number ``at`` counted over the frames of
+    ``functions`` raises KeyboardInterrupt (the tracer is unset by that: one per run)."""
+    codes = {f.__code__ for f in functions}
+    seen = [0]
+
+    def local(frame, event, arg):
+        if event == "opcode":
+            seen[0] += 1
+            if seen[0] - 1 == at:
+                raise KeyboardInterrupt
+        return local
+
+    def start(frame, event, arg):
+        if frame.f_code in codes:
+            frame.f_trace_opcodes = True
+            return local
+        return None
+    return lambda: sys.settrace(start), seen
+
+
+def _signal_points(code) -> tuple[set[int], set[int]]:
+    """Offsets of ``code`` where CPython (3.11+) delivers a pending signal: at a function's start
+    (its call event) and a loop's back jump, or once a call returns (the offsets of calls)."""
+    import dis
+    at, calls = set(), set()
+    for ins in dis.get_instructions(code):
+        if ins.opname == "JUMP_BACKWARD":   # (RESUME 0: the tracer's call event)
+            at.add(ins.offset)
+        elif ins.opname in ("CALL", "CALL_FUNCTION_EX"):
+            calls.add(ins.offset)
+    return at, calls
+
+
+def _traced(at: int, functions: list, run: Callable[[], object]) -> tuple[object, int]:
+    """``run()`` with a KeyboardInterrupt raised at signal point number ``at`` (-1: none) of the
+    frames of ``functions``; returns its result and the number of signal points passed.
+
+    A point is where a SIGINT can turn into KeyboardInterrupt: a function's start, a loop's back
+    jump, and right after a call into C or into code not traced here (a traced callee has its
+    own points; none is right after it returns, as none is in CPython)."""
+    points = {f.__code__: _signal_points(f.__code__) for f in functions}
+    generated = "<cosim step loop>"     # the Python backend's generated loop, made by prepare()
+    seen = [0]
+    ticks = [0]                     # opcode events in traced frames: which frames ran in between
+    last: dict[int, tuple[int, int]] = {}   # frame id -> (offset, tick) of its previous instruction
+
+    def local(frame, event, arg):
+        if event != "opcode":
+            return local
+        ticks[0] += 1
+        starts, calls = points[frame.f_code]
+        prev = last.get(id(frame))
+        last[id(frame)] = (frame.f_lasti, ticks[0])
+        after_call = prev is not None and prev[0] in calls and prev[1] == ticks[0] - 1
+        if frame.f_lasti in starts or after_call:
+            point()
+        return local
+
+    def point() -> None:
+        seen[0] += 1
+        if seen[0] - 1 == at:
+            raise KeyboardInterrupt   # this also unsets the tracer: one interrupt per run
+
+    def start(frame, event, arg):
+        if frame.f_code.co_filename == generated and frame.f_code not in points:
+            points[frame.f_code] = _signal_points(frame.f_code)
+        if frame.f_code in points:
+            last.pop(id(frame), None)
+            point()                   # its RESUME: raised there, the call raises at once
+            frame.f_trace_opcodes = True
+            return local
+        return None
+    sys.settrace(start)
+    try:
+        return run(), seen[0]
+    finally:
+        sys.settrace(None)
+
+
+def test_ctrl_c_at_any_instruction_of_the_masters_loop_keeps_every_row() -> None:
+    # at each point where a SIGINT can land in the loop, its keeper and the Python backend, in
+    # turn, a KeyboardInterrupt
+    from cosim import master, stepping
+    functions = [master.Master._loop, master._Keeper.take, master._Keeper.last, master._Keeper.finish,
+                 stepping.PythonBackend.advance, stepping.PythonBackend._outcome, stepping.StepOutcome.__init__]
+
+    def run(comp: _Counter) -> Callable[[], master.RunResult]:   # chunks of 8, 8, 4; a row every 3 steps
+        return lambda: master.Master([comp], [], backend="python").run(0.02, H, chunk=8, record_every=3)
+    untouched, n = _traced(-1, functions, run(_Counter()))
+    assert untouched.completed and n > 30
+    for at in range(n):
+        comp = _Counter()
+        r, _ = _traced(at, functions, run(comp))
+        steps = np.rint(r.time / H).astype(np.int64)
+        # every step taken is kept, but one cut short before its outputs were read
+        assert r.interrupted and comp.taken - 1 <= r.steps_done <= comp.taken, at
+        assert steps.tolist() == sorted(set(range(0, r.steps_done + 1, 3)) | {r.steps_done}), at
+        assert np.array_equal(r["counter.x"], 0.5 * steps) and np.array_equal(r["counter.k"], steps), at
+
+
+def test_ctrl_c_at_any_instruction_of_the_compiled_backends_advance_keeps_every_row(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the same for the compiled backend's code around its C call, with the FMUs
+    from cosim import stepping
+    from cosim.fastloop import backend as fastloop
+    lib = fastloop.load_library()
+    stepped = [0]
+
+    class CountingLibrary:   # the real loop, noting how far it got (its last argument: *n_next)
+        def fl_advance(self, *args):
+            try:
+                return lib.fl_advance(*args)
+            finally:
+                stepped[0] = args[-1]._obj.value
+    monkeypatch.setattr(fastloop, "load_library", CountingLibrary)
+    functions = [fastloop.CompiledBackend.advance, fastloop.CompiledBackend._outcome, stepping.StepOutcome.__init__]
+    ref = _master_run("compiled", 1, 0.012, 8)
+    untouched, n = _traced(-1, functions, lambda: _master_run("compiled", 1, 0.012, 8))
+    assert untouched.completed and n > 10
+    for at in range(n):
+        stepped[0] = 0
+        r, _ = _traced(at, functions, lambda: _master_run("compiled", 2, 0.012, 8))   # chunks of 8 and 4
+        assert r.steps_done == stepped[0], at                       # every step taken is kept
+        _assert_keeps_what_was_recorded(r, ref, 2)

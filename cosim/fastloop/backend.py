@@ -138,6 +138,13 @@ class CompiledBackend(SteppingBackend):
                                  ctypes.byref(self._status), ctypes.byref(self._next))
         except KeyboardInterrupt as exc:  # raised once the C call has returned: its results stand
             interrupted = exc
+        try:
+            return self._outcome(interrupted)
+        except KeyboardInterrupt as exc:  # landed while the outcome was made: the C loop's results still stand
+            return self._outcome(exc)
+
+    def _outcome(self, interrupted: KeyboardInterrupt | None) -> StepOutcome:
+        """What the last fl_advance call did, from what it stored (its return value may be lost)."""
         n = int(self._next.value)
         if self._failed.value >= 0:
             return StepOutcome(n, failed_op=int(self._failed.value), status=int(self._status.value))
