@@ -294,27 +294,6 @@ class _Counter(Component):
         return step
 
 
-def _interrupt_at_instruction(at: int, functions: list) -> tuple[Callable[[], None], list[int]]:
-    """(start, seen): once started, instruction number ``at`` counted over the frames of
-    ``functions`` raises KeyboardInterrupt (the tracer is unset by that: one per run)."""
-    codes = {f.__code__ for f in functions}
-    seen = [0]
-
-    def local(frame, event, arg):
-        if event == "opcode":
-            seen[0] += 1
-            if seen[0] - 1 == at:
-                raise KeyboardInterrupt
-        return local
-
-    def start(frame, event, arg):
-        if frame.f_code in codes:
-            frame.f_trace_opcodes = True
-            return local
-        return None
-    return lambda: sys.settrace(start), seen
-
-
 def _signal_points(code) -> tuple[set[int], set[int]]:
     """Offsets of ``code`` where CPython (3.11+) delivers a pending signal: at a function's start
     (its call event) and a loop's back jump, or once a call returns (the offsets of calls)."""
@@ -335,7 +314,8 @@ def _traced(at: int, functions: list, run: Callable[[], object]) -> tuple[object
     A point is where a SIGINT can turn into KeyboardInterrupt: a function's start, a loop's back
     jump, and right after a call into C or into code not traced here (a traced callee has its
     own points; none is right after it returns, as none is in CPython)."""
-    points = {f.__code__: _signal_points(f.__code__) for f in functions}
+    codes = [getattr(f, "__code__", f) for f in functions]   # functions or code objects
+    points = {c: _signal_points(c) for c in codes}
     generated = "<cosim step loop>"     # the Python backend's generated loop, made by prepare()
     seen = [0]
     ticks = [0]                     # opcode events in traced frames: which frames ran in between
@@ -374,28 +354,41 @@ def _traced(at: int, functions: list, run: Callable[[], object]) -> tuple[object
         sys.settrace(None)
 
 
-def test_ctrl_c_at_any_instruction_of_the_masters_loop_keeps_every_row() -> None:
-    # at each point where a SIGINT can land in the loop, its keeper and the Python backend, in
-    # turn, a KeyboardInterrupt
+def test_ctrl_c_at_any_point_of_a_run_keeps_every_row() -> None:
+    # at each point where a SIGINT can land in Master.run, its loop, its keeper and the Python
+    # backend, in turn, a KeyboardInterrupt (not in the component's own code)
     from cosim import master, stepping
-    functions = [master.Master._loop, master._Keeper.take, master._Keeper.last, master._Keeper.finish,
-                 stepping.PythonBackend.advance, stepping.PythonBackend._outcome, stepping.StepOutcome.__init__]
+    make_result = next(c for c in master.Master.run.__code__.co_consts if getattr(c, "co_name", "") == "result")
+    functions = [master.Master.run, make_result, master.Master._loop, master._Keeper.add, master._Keeper.take,
+                 master._Keeper.last, master._Keeper.finish, stepping.PythonBackend.advance,
+                 stepping.PythonBackend._outcome, stepping.StepOutcome.__init__]
 
-    def run(comp: _Counter) -> Callable[[], master.RunResult]:   # chunks of 8, 8, 4; a row every 3 steps
-        return lambda: master.Master([comp], [], backend="python").run(0.02, H, chunk=8, record_every=3)
+    def run(comp: _Counter) -> Callable[[], master.RunResult | None]:   # chunks of 8, 8, 4; a row every 3 steps
+        def go() -> master.RunResult | None:
+            try:
+                return master.Master([comp], [], backend="python").run(0.02, H, chunk=8, record_every=3)
+            except KeyboardInterrupt:   # before anything is recorded (checking the arguments)
+                return None
+        return go
     untouched, n = _traced(-1, functions, run(_Counter()))
-    assert untouched.completed and n > 30
+    assert untouched is not None and untouched.completed and n > 50
+    before = 0
     for at in range(n):
         comp = _Counter()
         r, _ = _traced(at, functions, run(comp))
+        if r is None:
+            assert comp.taken == 0
+            before += 1
+            continue
         steps = np.rint(r.time / H).astype(np.int64)
         # every step taken is kept, but one cut short before its outputs were read
         assert r.interrupted and comp.taken - 1 <= r.steps_done <= comp.taken, at
         assert steps.tolist() == sorted(set(range(0, r.steps_done + 1, 3)) | {r.steps_done}), at
         assert np.array_equal(r["counter.x"], 0.5 * steps) and np.array_equal(r["counter.k"], steps), at
+    assert before < n // 4
 
 
-def test_ctrl_c_at_any_instruction_of_the_compiled_backends_advance_keeps_every_row(
+def test_ctrl_c_at_any_point_of_the_compiled_backends_advance_keeps_every_row(
         monkeypatch: pytest.MonkeyPatch) -> None:
     # the same for the compiled backend's code around its C call, with the FMUs
     from cosim import stepping
@@ -412,8 +405,8 @@ def test_ctrl_c_at_any_instruction_of_the_compiled_backends_advance_keeps_every_
     monkeypatch.setattr(fastloop, "load_library", CountingLibrary)
     functions = [fastloop.CompiledBackend.advance, fastloop.CompiledBackend._outcome, stepping.StepOutcome.__init__]
     ref = _master_run("compiled", 1, 0.012, 8)
-    untouched, n = _traced(-1, functions, lambda: _master_run("compiled", 1, 0.012, 8))
-    assert untouched.completed and n > 10
+    untouched, n = _traced(-1, functions, lambda: _master_run("compiled", 2, 0.012, 8))
+    assert untouched.completed and n > 10 and stepped[0] == 12   # it ran in C
     for at in range(n):
         stepped[0] = 0
         r, _ = _traced(at, functions, lambda: _master_run("compiled", 2, 0.012, 8))   # chunks of 8 and 4
