@@ -315,7 +315,7 @@ def _validate(a: argparse.Namespace) -> int:
     from .fmu import FMUComponent
     from .run import check_overrides, resolve_fmus, with_step
     from .scenario import load_scenario
-    from .system import CONTROLLER, PLANT, ROV_CONNECTIONS
+    from .system import CONTROLLER, PLANT, ROV_CONNECTIONS, has_port
 
     from .validate import check_against_fmus, check_fault_time
 
@@ -329,7 +329,7 @@ def _validate(a: argparse.Namespace) -> int:
         comps = {PLANT: p, CONTROLLER: c}
         for conn in ROV_CONNECTIONS:
             for inst, var, want in ((conn.src, conn.src_var, "output"), (conn.dst, conn.dst_var, "input")):
-                if not comps[inst].has_variable(var) or comps[inst].causality(var) != want:
+                if not has_port(comps[inst], var, want):
                     raise FMUError(comps[inst].name, "interface check", detail=f"{var} must be an {want}")
         check_overrides(sc, comps)
         with_step(sc, c.default_step, f"the {c.name} FMU's DefaultExperiment")  # the horizon in the steps run takes

@@ -22,7 +22,7 @@ from .locate import find_fmus
 from .master import Master, RunResult
 from .results import summarize, write_csv_rows, write_summary
 from .scenario import VELOCITY_NOISE_PARAMETERS, Scenario
-from .system import CONTROLLER, PLANT, has_port, rov_connections
+from .system import CONTROLLER, PLANT, connections_of
 
 __all__ = ["simulate", "write_outputs", "resolve_fmus", "with_step", "Outputs", "DEFAULT_STEP"]
 
@@ -118,7 +118,7 @@ def simulate(scenario: Scenario, plant: str | Path | None = None, controller: st
                 if k not in scenario.controller:
                     params[CONTROLLER].pop(k, None)
         comps = {PLANT: p, CONTROLLER: c}
-        conns = rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus))
+        conns = connections_of(comps)
         master = Master([c, p], conns, exchange=scenario.exchange,  # type: ignore[arg-type]
                         order=[CONTROLLER, PLANT], record=record, backend=backend)
         log.info("running %s: %g..%g s, step %g s, %s (order %s)", scenario.name, scenario.start, scenario.stop,

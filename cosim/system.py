@@ -6,14 +6,14 @@ ROV loop's instance names and connections (DESIGN §4) are defined here once.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SystemDescriptionError
 
 __all__ = ["ComponentSpec", "Connection", "SystemSpec", "PLANT", "CONTROLLER", "MEASURED", "ROV_CONNECTIONS",
-           "MEASURED_VELOCITY", "VELOCITY_CONNECTIONS", "rov_connections", "has_port"]
+           "MEASURED_VELOCITY", "VELOCITY_CONNECTIONS", "rov_connections", "has_port", "connections_of"]
 
 PLANT = "plant"
 CONTROLLER = "controller"
@@ -84,3 +84,8 @@ def has_port(component: object, name: str, causality: str) -> bool:
     """For rov_connections: ``component`` (an FMUComponent or anything with has_variable and
     causality) has ``name`` with that causality."""
     return bool(component.has_variable(name) and component.causality(name) == causality)  # type: ignore[attr-defined]
+
+
+def connections_of(components: Mapping[str, object]) -> list[Connection]:
+    """rov_connections for the components at hand, by instance name (PLANT, CONTROLLER)."""
+    return rov_connections(lambda inst, var, caus: has_port(components[inst], var, caus))

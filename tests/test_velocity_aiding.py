@@ -16,7 +16,7 @@ import pytest
 
 from cosim.fmu import FMUComponent
 from cosim.master import Master
-from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS, VELOCITY_CONNECTIONS, has_port, rov_connections
+from cosim.system import CONTROLLER, PLANT, ROV_CONNECTIONS, VELOCITY_CONNECTIONS, connections_of, rov_connections
 from fmi_support import private_fmu_copies
 
 T_FAULT = 30.0
@@ -56,7 +56,7 @@ def _run(fmus: tuple[Path, Path], aided: bool) -> dict[str, float]:
         ctrl_par.update(sigma_vel1=SIGMA_V, sigma_vel2=SIGMA_V, sigma_vel3=SIGMA_R)
     with FMUComponent(fmus[0], PLANT) as p, FMUComponent(fmus[1], CONTROLLER) as c:
         comps = {PLANT: p, CONTROLLER: c}
-        conns = rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus))
+        conns = connections_of(comps)
         assert len(conns) == len(ROV_CONNECTIONS) + 3, "the built FMUs have velocity aiding"
         master = Master([p, c], conns, order=[CONTROLLER, PLANT],
                         record={PLANT: ["x", "y", "phi", "xdot_meas"],

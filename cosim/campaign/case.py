@@ -128,7 +128,7 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
     from ..fmu import FMUComponent
     from ..master import Master
     from ..mission import MissionSupervisor
-    from ..system import CONTROLLER, PLANT, has_port, rov_connections
+    from ..system import CONTROLLER, PLANT, connections_of
 
     spec = task.spec
     fam = family_of_draw(spec, draw)
@@ -149,7 +149,7 @@ def _simulate_family(task: RunTask, draw: RunDraw) -> tuple[RunDraw, Any]:
         params = family_parameters(spec, draw, plant.has_variable("sensor_sigma_x"),
                                    plant.has_variable("sensor_sigma_xdot"), ctrl.has_variable("sigma_vel1"))
         comps = {PLANT: plant, CONTROLLER: ctrl}
-        conns = rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus))
+        conns = connections_of(comps)
         master = Master([plant, ctrl], conns, order=[CONTROLLER, PLANT], record=record,
                         backend=_backend(task.backend))
         every = max(1, int(round(c.record_interval / draw.step)))
@@ -163,7 +163,7 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
     """Runs one draw through the master; returns the draw and the master's RunResult."""
     from ..fmu import FMUComponent
     from ..master import Master
-    from ..system import CONTROLLER, PLANT, has_port, rov_connections
+    from ..system import CONTROLLER, PLANT, connections_of
 
     spec = task.spec
     draw = draw_run(spec, task.index)
@@ -172,7 +172,7 @@ def simulate(task: RunTask) -> tuple[RunDraw, Any]:
     with FMUComponent(task.plant, PLANT, validate=task.validate) as plant, \
             FMUComponent(task.controller, CONTROLLER, validate=task.validate) as ctrl:
         comps = {PLANT: plant, CONTROLLER: ctrl}
-        master = Master([plant, ctrl], rov_connections(lambda inst, var, caus: has_port(comps[inst], var, caus)),
+        master = Master([plant, ctrl], connections_of(comps),
                         order=[CONTROLLER, PLANT], record={PLANT: PLANT_RECORD, CONTROLLER: CONTROLLER_RECORD},
                         backend=_backend(task.backend))
         result = master.run(spec.horizon, spec.step, parameters=parameters_for(spec, draw))
